@@ -1,0 +1,50 @@
+# One-command setup: every target creates .venv and installs pinned deps if needed.
+PY      ?= python3.11
+VENV    := .venv
+VPY     := $(VENV)/bin/python
+STAMP   := $(VENV)/.installed
+export QT_QPA_PLATFORM ?= offscreen
+export SDL_VIDEODRIVER ?= dummy
+export SDL_AUDIODRIVER ?= dummy
+
+.PHONY: run test test-fast lint demo screenshots bench clean sysdeps
+
+$(STAMP): requirements.txt
+	@$(MAKE) --no-print-directory sysdeps
+	@test -x $(VPY) || $(PY) -m venv $(VENV) || python3 -m venv $(VENV)
+	$(VPY) -m pip install -q --upgrade pip
+	$(VPY) -m pip install -q -r requirements.txt
+	@touch $(STAMP)
+
+# System libraries Qt's offscreen platform and SDL need; installed only when missing (Debian).
+sysdeps:
+	@bash scripts/sysdeps.sh
+
+run: $(STAMP)
+	@if [ -n "$$DISPLAY$$WAYLAND_DISPLAY" ]; then \
+		env -u QT_QPA_PLATFORM $(VPY) main.py app; \
+	else \
+		echo "No display found: running the headless demo instead (python main.py demo)."; \
+		$(VPY) main.py demo; \
+	fi
+
+demo: $(STAMP)
+	$(VPY) main.py demo
+
+test: $(STAMP)
+	$(VPY) -m ruff check agsa app main.py tests
+	$(VENV)/bin/lint-imports
+	$(VPY) -m pytest
+
+test-fast: $(STAMP)
+	$(VPY) -m pytest -m "not slow"
+
+lint: $(STAMP)
+	$(VPY) -m ruff check agsa app main.py tests
+	$(VENV)/bin/lint-imports
+
+screenshots: $(STAMP)
+	$(VPY) main.py screenshots --out out/screenshots
+
+clean:
+	rm -rf $(VENV) .pytest_cache

@@ -1,0 +1,1 @@
+"""AGSA: Agent-Gated Shared Autonomy, algorithm and simulation core (no Qt, no database)."""

@@ -1,0 +1,93 @@
+"""Test-time rollouts on the held-out maps: the learning agent (or a participant) alone.
+
+The paper reports every test metric from the learning agent alone, with no gating
+and no human (§4). The same function scores a simulated participant driving alone,
+the baseline the issue asks the learner to beat.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from agsa.participants.base import DriveContext, Participant
+from agsa.sim.env import DrivingEnv
+
+Policy = Callable[[np.ndarray], np.ndarray]
+
+
+@dataclass(frozen=True)
+class EpisodeStats:
+    map_seed: int
+    episodic_return: float
+    episodic_cost: float
+    success: bool
+    route_completion: float
+    length: int
+
+
+@dataclass(frozen=True)
+class EvalSummary:
+    """Means and stds over test episodes (Table 4, 'Testing')."""
+
+    episodes: int
+    episodic_return: float
+    episodic_return_std: float
+    episodic_cost: float
+    episodic_cost_std: float
+    success_rate: float
+    success_rate_std: float
+    route_completion: float
+    route_completion_std: float
+
+    @staticmethod
+    def of(stats: list[EpisodeStats]) -> EvalSummary:
+        def ms(xs: list[float]) -> tuple[float, float]:
+            a = np.asarray(xs, dtype=np.float64)
+            return float(a.mean()), float(a.std())
+
+        r, rs = ms([s.episodic_return for s in stats])
+        c, cs = ms([s.episodic_cost for s in stats])
+        k, ks = ms([float(s.success) for s in stats])
+        rc, rcs = ms([s.route_completion for s in stats])
+        return EvalSummary(len(stats), r, rs, c, cs, k, ks, rc, rcs)
+
+    def as_dict(self) -> dict[str, float]:
+        return asdict(self)
+
+
+def run_episode(env: DrivingEnv, act: Callable[[np.ndarray, int], np.ndarray], map_seed: int) -> EpisodeStats:
+    obs = env.reset(map_seed)
+    ret = cost = 0.0
+    t = 0
+    while True:
+        res = env.step(act(obs, t))
+        ret += res.reward
+        cost += res.cost
+        t += 1
+        obs = res.obs
+        if res.done:
+            return EpisodeStats(map_seed, ret, cost, res.success, res.route_completion, t)
+
+
+def evaluate_policy(env: DrivingEnv, policy: Policy, episodes: int) -> EvalSummary:
+    """Deterministic policy alone on the first `episodes` test maps (in seed order)."""
+    env.use_split("test")
+    seeds = [env.cfg.test_maps.start_seed + i % env.cfg.test_maps.num_scenarios for i in range(episodes)]
+    return EvalSummary.of([run_episode(env, lambda o, _t: policy(o), s) for s in seeds])
+
+
+def evaluate_participant(env: DrivingEnv, participant: Participant, episodes: int) -> EvalSummary:
+    """The participant driving alone on the same test maps."""
+    env.use_split("test")
+    seeds = [env.cfg.test_maps.start_seed + i % env.cfg.test_maps.num_scenarios for i in range(episodes)]
+    stats = []
+    zero = np.zeros(env.act_dim, dtype=np.float32)
+    for s in seeds:
+        participant.begin_episode()
+        stats.append(
+            run_episode(env, lambda o, t: participant.act(DriveContext(env, o, zero, env_step=t)), s)
+        )
+    return EvalSummary.of(stats)

@@ -1,0 +1,167 @@
+"""Simulated participants: the PPO expert with seeded, named imperfections.
+
+Ground truth, defined here and nowhere else:
+- *Takeover needed* (I = 1): the expert's probability of the learning agent's action is below
+  ``takeover_threshold`` (EGPO / PVP4Real's fake human: below 1 - 0.95), with the probability
+  taken as the two-sided Gaussian tail mass (``expert.action_tail_probability``) and the expert's
+  std floored at ``judgement_std_floor`` (its steering std is ~0.006, which would flag any
+  deviation a person could not even see).
+- *Preference*: the paper simulates preferences by comparing environment rewards. p_t = 1 if
+  R(sigma) - R(sigma') > tie_margin, 0 if < -tie_margin, else 0.5, where R is the sum of
+  MetaDrive's step reward over the segment.
+The profile then corrupts these answers: evaluation correct with probability ``eval_accuracy``,
+preference replaced by a uniformly drawn *other* answer with probability ``preference_noise``.
+Fatigue grows linearly with environment steps and worsens noise, accuracy and lapses.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from collections import deque
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+import numpy as np
+
+from agsa.config import ConfigError
+from agsa.participants.base import DriveContext, Segment
+from agsa.participants.expert import action_tail_probability, expert_distribution
+
+PROFILES_FILE = Path(__file__).with_name("profiles.toml")
+PREFERENCE_ANSWERS = (0.0, 0.5, 1.0)
+
+
+@dataclass(frozen=True)
+class Profile:
+    """One simulated participant's skill and reliability (see profiles.toml)."""
+
+    name: str
+    description: str
+    action_noise: float
+    """Std of Gaussian noise on the expert's mean action."""
+    reaction_delay: int
+    """Control steps between seeing a state and acting on it."""
+    eval_accuracy: float
+    """Probability that I(s_t) is the ground truth."""
+    preference_noise: float
+    """Probability that p_t is replaced by a random other answer."""
+    preference_tie_margin: float
+    """Segment return difference below which the answer is 'about the same'."""
+    monitoring_lapse: float
+    """Human-gated: probability of missing a needed takeover at a step."""
+    takeover_threshold: float
+    """Tail probability of the agent's action under the expert below which a takeover is needed."""
+    judgement_std_floor: float
+    """Lower bound on the expert's std when judging an action: people cannot see tiny deviations."""
+    fatigue_per_1k_steps: float
+    """Linear fatigue per 1000 environment steps."""
+
+    def __post_init__(self) -> None:
+        for f in ("eval_accuracy", "preference_noise", "monitoring_lapse", "takeover_threshold"):
+            v = getattr(self, f)
+            if not 0.0 <= v <= 1.0:
+                raise ConfigError(f"profile '{self.name}': {f} must be in [0, 1], got {v}")
+        if self.reaction_delay < 0 or self.action_noise < 0:
+            raise ConfigError(f"profile '{self.name}': reaction_delay and action_noise must be >= 0")
+
+
+def load_profiles(path: Path = PROFILES_FILE) -> dict[str, Profile]:
+    if not path.exists():
+        raise ConfigError(f"participant profile file not found: {path}")
+    with path.open("rb") as fh:
+        raw = tomllib.load(fh)
+    names = {f.name for f in fields(Profile)} - {"name"}
+    profiles = {}
+    for name, table in raw.items():
+        unknown = set(table) - names
+        missing = names - set(table)
+        if unknown or missing:
+            raise ConfigError(
+                f"profile '{name}' in {path}: unknown keys {sorted(unknown)}, missing keys {sorted(missing)}"
+            )
+        profiles[name] = Profile(name=name, **table)
+    return profiles
+
+
+def load_profile(name: str, path: Path = PROFILES_FILE) -> Profile:
+    profiles = load_profiles(path)
+    if name not in profiles:
+        raise ConfigError(f"unknown participant profile '{name}'; known: {', '.join(sorted(profiles))}")
+    return profiles[name]
+
+
+class SimulatedParticipant:
+    """A Participant driven by MetaDrive's PPO expert with the profile's imperfections."""
+
+    def __init__(self, profile: Profile, seed: int = 0) -> None:
+        self.profile = profile
+        self.name = f"sim:{profile.name}"
+        ss = np.random.SeedSequence(seed)
+        act_ss, eval_ss, pref_ss, mon_ss = ss.spawn(4)
+        self._act_rng = np.random.default_rng(act_ss)
+        self._eval_rng = np.random.default_rng(eval_ss)
+        self._pref_rng = np.random.default_rng(pref_ss)
+        self._mon_rng = np.random.default_rng(mon_ss)
+        self._queue: deque[np.ndarray] = deque()
+        self._last_act_step = -10
+
+    # -- imperfections ------------------------------------------------------------------
+    def fatigue(self, env_step: int) -> float:
+        return self.profile.fatigue_per_1k_steps * env_step / 1000.0
+
+    def eval_accuracy(self, env_step: int) -> float:
+        return float(np.clip(self.profile.eval_accuracy - self.fatigue(env_step), 0.5, 1.0))
+
+    # -- ground truth ---------------------------------------------------------------------
+    def takeover_needed(self, ctx: DriveContext) -> bool:
+        """Ground truth: the expert finds the agent's action improbable (EGPO rule)."""
+        mean, std = expert_distribution(ctx.env.vehicle)
+        std = np.maximum(std, self.profile.judgement_std_floor)
+        return action_tail_probability(ctx.agent_action, mean, std) < self.profile.takeover_threshold
+
+    def true_preference(self, current: Segment, previous: Segment) -> float:
+        diff = float(np.sum(current.env_rewards) - np.sum(previous.env_rewards))
+        m = self.profile.preference_tie_margin
+        return 1.0 if diff > m else (0.0 if diff < -m else 0.5)
+
+    # -- Participant protocol -------------------------------------------------------------
+    def begin_episode(self) -> None:
+        self._queue.clear()
+        self._last_act_step = -10
+
+    def act(self, ctx: DriveContext) -> np.ndarray:
+        mean, _ = expert_distribution(ctx.env.vehicle)
+        d = self.profile.reaction_delay
+        if ctx.env_step - self._last_act_step > 1:
+            # Taking the wheel: until the delayed view catches up, hands hold the car's current action.
+            self._queue = deque([np.asarray(ctx.agent_action, dtype=np.float64)] * d, maxlen=d + 1)
+        self._last_act_step = ctx.env_step
+        self._queue.append(mean)
+        seen = self._queue.popleft() if len(self._queue) > d else mean
+        noise = self.profile.action_noise + self.fatigue(ctx.env_step)
+        action = seen + self._act_rng.normal(0.0, noise, size=seen.shape)
+        return np.clip(action, -1.0, 1.0).astype(np.float32)
+
+    def evaluate(self, ctx: DriveContext) -> int:
+        truth = self.takeover_needed(ctx)
+        correct = self._eval_rng.random() < self.eval_accuracy(ctx.env_step)
+        return int(truth if correct else not truth)
+
+    def prefer(self, current: Segment, previous: Segment) -> float:
+        truth = self.true_preference(current, previous)
+        if self._pref_rng.random() < self.profile.preference_noise:
+            others = [p for p in PREFERENCE_ANSWERS if p != truth]
+            return float(others[self._pref_rng.integers(len(others))])
+        return truth
+
+    def wants_takeover(self, ctx: DriveContext) -> bool:
+        lapse = min(1.0, self.profile.monitoring_lapse + self.fatigue(ctx.env_step))
+        if self._mon_rng.random() < lapse:
+            return False
+        return self.takeover_needed(ctx)
+
+
+def make_participant(spec: str, seed: int = 0) -> SimulatedParticipant:
+    """Build a simulated participant from 'expert-medium' or 'sim:expert-medium'."""
+    name = spec.removeprefix("sim:")
+    return SimulatedParticipant(load_profile(name), seed=seed)

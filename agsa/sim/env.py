@@ -1,0 +1,184 @@
+"""SafeMetaDriveEnv behind a small, typed adapter.
+
+MetaDrive's engine is a process-wide singleton: only one env may exist at a time.
+``DrivingEnv`` therefore owns one underlying env and rebuilds it when the caller
+switches between the training and the held-out test map blocks (a second or so).
+Callers switch only at episode boundaries.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+
+from agsa.config import EnvConfig, MapBlock
+from agsa.sim.assets import ensure_no_asset_download
+
+Split = Literal["train", "test"]
+log = logging.getLogger("agsa.sim")
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """One control step of the simulator, in the terms the paper reports (Table 4)."""
+
+    obs: np.ndarray
+    """Lidar state observation, shape (259,), float32."""
+    reward: float
+    """MetaDrive's environment reward; never shown to the learners (reward-free setting)."""
+    cost: float
+    """Safety cost of this step: 1 for a crash or leaving the road, else 0."""
+    terminated: bool
+    truncated: bool
+    success: bool
+    """The vehicle arrived at its destination."""
+    route_completion: float
+    crash: bool
+    out_of_road: bool
+    info: dict[str, Any]
+
+    @property
+    def done(self) -> bool:
+        return self.terminated or self.truncated
+
+
+class DrivingEnv:
+    """SafeMetaDriveEnv on a training or test map block, physics-only unless 3-D assets exist."""
+
+    def __init__(self, cfg: EnvConfig, split: Split = "train", seed: int = 0) -> None:
+        self.cfg = cfg
+        self.has_3d = ensure_no_asset_download() and cfg.use_3d_if_available
+        self._rng = np.random.default_rng(seed)
+        self._env: Any = None
+        self._split: Split | None = None
+        self._test_cursor = 0
+        self.map_seed: int | None = None
+        self.episode_steps = 0
+        self.obs: np.ndarray | None = None
+        self.use_split(split)
+
+    # -- construction ---------------------------------------------------------------
+    def _block(self, split: Split) -> MapBlock:
+        return self.cfg.train_maps if split == "train" else self.cfg.test_maps
+
+    def use_split(self, split: Split) -> None:
+        """Switch to the training or the test maps (rebuilds the simulator if needed)."""
+        if split == self._split and self._env is not None:
+            return
+        from metadrive.envs.safe_metadrive_env import SafeMetaDriveEnv
+
+        self.close()
+        block = self._block(split)
+        self._env = SafeMetaDriveEnv(
+            dict(
+                use_render=False,
+                start_seed=block.start_seed,
+                num_scenarios=block.num_scenarios,
+                traffic_density=block.traffic_density,
+                accident_prob=block.accident_prob,
+                horizon=self.cfg.horizon,
+                log_level=logging.ERROR,
+            )
+        )
+        self._split = split
+        self._test_cursor = 0
+
+    @property
+    def split(self) -> Split:
+        assert self._split is not None
+        return self._split
+
+    @property
+    def observation_space(self) -> Any:
+        return self._env.observation_space
+
+    @property
+    def action_space(self) -> Any:
+        return self._env.action_space
+
+    @property
+    def obs_dim(self) -> int:
+        return int(np.prod(self._env.observation_space.shape))
+
+    @property
+    def act_dim(self) -> int:
+        return int(np.prod(self._env.action_space.shape))
+
+    @property
+    def vehicle(self) -> Any:
+        """The ego vehicle (for MetaDrive's PPO expert and the view's read-outs)."""
+        return self._env.agent
+
+    # -- episodes ---------------------------------------------------------------------
+    def next_seed(self) -> int:
+        """Training maps: a seeded random map of the block. Test maps: the block in order."""
+        block = self._block(self.split)
+        if self.split == "train":
+            return int(self._rng.integers(block.start_seed, block.start_seed + block.num_scenarios))
+        seed = block.start_seed + self._test_cursor % block.num_scenarios
+        self._test_cursor += 1
+        return seed
+
+    def reset(self, map_seed: int | None = None) -> np.ndarray:
+        self.map_seed = self.next_seed() if map_seed is None else int(map_seed)
+        obs, _ = self._env.reset(seed=self.map_seed)
+        self.episode_steps = 0
+        self.obs = np.asarray(obs, dtype=np.float32)
+        return self.obs
+
+    def step(self, action: np.ndarray) -> StepResult:
+        a = np.clip(np.asarray(action, dtype=np.float64).reshape(-1), -1.0, 1.0)
+        obs, reward, terminated, truncated, info = self._env.step(a)
+        self.episode_steps += 1
+        self.obs = np.asarray(obs, dtype=np.float32)
+        return StepResult(
+            obs=self.obs,
+            reward=float(reward),
+            cost=float(info.get("cost", 0.0)),
+            terminated=bool(terminated),
+            truncated=bool(truncated),
+            success=bool(info.get("arrive_dest", False)),
+            route_completion=float(info.get("route_completion", 0.0)),
+            crash=bool(info.get("crash", False)),
+            out_of_road=bool(info.get("out_of_road", False)),
+            info=info,
+        )
+
+    # -- view -------------------------------------------------------------------------
+    def vehicle_state(self) -> dict[str, float]:
+        """Speed (km/h), heading (rad) and the navigation hint for the simulation view."""
+        v = self.vehicle
+        nav = v.navigation
+        try:
+            direction = float(np.asarray(nav.navi_arrow_dir).reshape(-1)[0])
+        except (AttributeError, IndexError, TypeError):
+            direction = 0.0
+        return {
+            "speed_kmh": float(v.speed_km_h),
+            "heading": float(v.heading_theta),
+            "route_completion": float(nav.route_completion),
+            "nav_direction": direction,
+        }
+
+    def topdown_frame(self, size: tuple[int, int] | None = None) -> np.ndarray:
+        """Heading-up bird's-eye RGB frame, shape (H, W, 3) uint8; needs no 3-D assets."""
+        w, h = size or self.cfg.frame_size
+        frame = self._env.render(
+            mode="topdown",
+            window=False,
+            screen_size=(w, h),
+            film_size=(3000, 3000),
+            scaling=max(2.0, w / 80.0),
+            target_agent_heading_up=True,
+            draw_target_vehicle_trajectory=False,
+        )
+        return np.ascontiguousarray(np.asarray(frame, dtype=np.uint8)[:, :, :3])
+
+    def close(self) -> None:
+        if self._env is not None:
+            self._env.close()
+            self._env = None
+            self._split = None

@@ -1,0 +1,1 @@
+"""Qt-free study layer: protocols, session state machine, storage, export, devices."""

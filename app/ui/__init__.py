@@ -1,0 +1,1 @@
+"""PySide6 interface: a thin layer over app.core and agsa."""

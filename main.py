@@ -1,0 +1,90 @@
+"""AGSA Study: the one entry point, for the desktop app and the headless subcommands.
+
+    python main.py                 the desktop study application (same as `app`)
+    python main.py demo            a short headless session with a simulated participant
+    python main.py simulate ...    a headless simulated study (metrics.json, learning curve)
+    python main.py export ...      BIDS-like export of the study database
+    python main.py report ...      HTML report with plots and Table 4/5 shapes
+    python main.py benchmark ...   the comparison grid of conditions x participants x seeds
+    python main.py screenshots ... PNGs of every screen of the app
+
+Each subcommand lives in its own module exposing ``add_arguments(parser)`` and
+``run(args) -> int``; this file only dispatches. A user error (bad file, flag or ID)
+prints one line and exits 2, with no traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import os
+import sys
+
+# subcommand -> (module, one-line help)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "app": ("app.ui.launch", "open the desktop study application"),
+    "demo": ("app.core.commands.demo", "run a short headless session with a simulated participant"),
+    "simulate": ("app.core.commands.simulate", "run a headless simulated study and write metrics"),
+    "export": ("app.core.commands.export", "export the study database (BIDS-like TSV + JSON)"),
+    "report": ("app.core.commands.report", "write an HTML report of the study database"),
+    "benchmark": ("app.core.commands.benchmark", "run the comparison grid of conditions"),
+    "screenshots": ("app.ui.screenshots", "write PNGs of every screen of the app"),
+}
+
+
+def build_parser() -> tuple[argparse.ArgumentParser, dict[str, object]]:
+    parser = argparse.ArgumentParser(prog="main.py", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--offscreen", action="store_true", help="run Qt/SDL without a screen")
+    parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
+    sub = parser.add_subparsers(dest="command")
+    modules: dict[str, object] = {}
+    for name, (modname, help_text) in COMMANDS.items():
+        p = sub.add_parser(name, help=help_text)
+        try:
+            mod = importlib.import_module(modname)
+        except ModuleNotFoundError as exc:
+            if not (exc.name or "").startswith(("app", "agsa")):
+                raise
+            p.set_defaults(_missing=f"'{name}' is not available in this build ({modname} missing)")
+            continue
+        mod.add_arguments(p)  # type: ignore[attr-defined]
+        modules[name] = mod
+    return parser, modules
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if "--offscreen" in argv:
+        os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
+        os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+        os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
+    # Global flags may come before or after the subcommand; the app is the default.
+    known = set(COMMANDS)
+    if not any(a in known for a in argv) and not any(a in ("-h", "--help") for a in argv):
+        argv = ["app", *argv]
+    flags = [a for a in argv if a in ("--offscreen", "-v", "--verbose")]
+    rest = [a for a in argv if a not in flags]
+    parser, modules = build_parser()
+    args = parser.parse_args(flags + rest)
+    logging.basicConfig(
+        level=logging.DEBUG if args.verbose else logging.INFO,
+        format="%(levelname)s %(name)s: %(message)s",
+    )
+    if getattr(args, "_missing", None):
+        print(f"error: {args._missing}", file=sys.stderr)
+        return 2
+    from agsa.errors import UserError
+
+    try:
+        return int(modules[args.command].run(args) or 0)  # type: ignore[attr-defined]
+    except UserError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted; everything recorded so far is on disk", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
