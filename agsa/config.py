@@ -139,6 +139,30 @@ class RewardModelConfig:
 
 
 @dataclass(frozen=True)
+class BaselineConfig:
+    """Settings of the baseline conditions and ablations (paper §4, Appendix C.2, Table 7)."""
+
+    ensemble_size: int = 5
+    """EnsembleDAgger / ThriftyDAgger: number of BC policies in the ensemble."""
+    fp_threshold: float = 0.5
+    """Failure prediction: the gate asks for a takeover when p(takeover | s, a) exceeds this."""
+    fp_recon_weight: float = 1.0
+    """Failure prediction learner: weight of the next-state reconstruction loss beside imitation."""
+    fp_latent_dim: int = 64
+    """Failure prediction learner: width of the latent state the dynamics head reconstructs from."""
+    dagger_switch_prob: float = 0.25
+    """DAgger: probability, at each agent step, of a random switch to a T-step participant segment."""
+    pvp_q_bound: float = 1.0
+    """PVP: proxy values, +bound for the participant's action and -bound for the agent's at takeovers."""
+    pvp_balanced_sampling: bool = True
+    """PVP: half of each batch from the takeover buffer, half from the agent buffer (pvp_td3.py)."""
+    pvp_stop_td_at_takeover_start: bool = True
+    """PVP: drop the TD term on the transition where a takeover starts (pvp_td3.py default)."""
+    rlif_train_on_human: bool = True
+    """RLIF: the off-policy learner also trains on the participant's transitions (reward 0)."""
+
+
+@dataclass(frozen=True)
 class AGSAConfig:
     """Algorithm 1 and its ablation switches (paper §3.5, Table 2, Table 3)."""
 
@@ -161,6 +185,7 @@ class AGSAConfig:
     learner: LearnerConfig = field(default_factory=LearnerConfig)
     gating: GateConfig = field(default_factory=GateConfig)
     reward_model: RewardModelConfig = field(default_factory=RewardModelConfig)
+    baselines: BaselineConfig = field(default_factory=BaselineConfig)
 
 
 def with_overrides(cfg: Any, overrides: dict[str, Any], path: str = "") -> Any:
