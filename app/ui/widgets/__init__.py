@@ -1,0 +1,1 @@
+"""Reusable PySide6 widgets: prompts, questionnaires, text screens, the simulation view."""
