@@ -163,8 +163,14 @@ class DrivingEnv:
             "nav_direction": direction,
         }
 
-    def topdown_frame(self, size: tuple[int, int] | None = None) -> np.ndarray:
-        """Heading-up bird's-eye RGB frame, shape (H, W, 3) uint8; needs no 3-D assets."""
+    def topdown_frame(self, size: tuple[int, int] | None = None, heading_up: bool = True) -> np.ndarray:
+        """Bird's-eye RGB frame centred on the ego car, shape (H, W, 3) uint8; needs no 3-D assets.
+
+        heading_up=True rotates the map so the car points up; MetaDrive does that with
+        pygame's rotozoom, which costs about 12 ms of the ~20 ms a 400x400 frame takes here.
+        A view that can rotate cheaply itself (QPainter) asks for north-up frames and
+        rotates by ``vehicle_state()["heading"]``.
+        """
         w, h = size or self.cfg.frame_size
         frame = self._env.render(
             mode="topdown",
@@ -172,7 +178,7 @@ class DrivingEnv:
             screen_size=(w, h),
             film_size=(3000, 3000),
             scaling=max(2.0, w / 80.0),
-            target_agent_heading_up=True,
+            target_agent_heading_up=heading_up,
             draw_target_vehicle_trajectory=False,
         )
         return np.ascontiguousarray(np.asarray(frame, dtype=np.uint8)[:, :, :3])
