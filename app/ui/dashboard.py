@@ -1,0 +1,196 @@
+"""The operator dashboard: live counts and plots of the running block, and training status.
+
+A separate window (or a panel) the operator watches while the participant drives. It is
+fed the loop's events and the trainer's stats and redraws on a timer, so a burst of steps
+costs only list appends. Plots are pyqtgraph (no blocking matplotlib in the live view). A
+training error is shown as a red banner that stays until the operator dismisses it.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import asdict, is_dataclass
+from typing import Any
+
+import pyqtgraph as pg
+from PySide6.QtCore import QTimer, Signal
+from PySide6.QtWidgets import (
+    QGridLayout,
+    QHBoxLayout,
+    QLabel,
+    QPushButton,
+    QVBoxLayout,
+    QWidget,
+)
+
+from app.ui import theme
+
+log = logging.getLogger("app.ui.dashboard")
+PLOT_WINDOW = 5000
+"""Points kept per live series (older ones are dropped from the plot, not from the database)."""
+
+
+def _stats_dict(stats: Any) -> dict[str, float]:
+    if stats is None:
+        return {}
+    raw = asdict(stats) if is_dataclass(stats) else dict(getattr(stats, "__dict__", {}) or stats)
+    return {k: float(v) for k, v in raw.items() if isinstance(v, (int, float)) and not isinstance(v, bool)}
+
+
+class Dashboard(QWidget):
+    """Counts, plots, training status and the operator's pause button."""
+
+    sig_pause_clicked = Signal()
+    """The operator pressed Pause/Resume."""
+    sig_stop_clicked = Signal()
+    """The operator asked to stop the session (the main window confirms)."""
+
+    def __init__(self, refresh_ms: int = 500, parent=None):
+        super().__init__(parent)
+        self.setWindowTitle("AGSA Study — operator dashboard")
+        self.resize(1100, 800)
+        pg.setConfigOptions(antialias=True, background=theme.BG, foreground=theme.FG)
+        lay = QVBoxLayout(self)
+        self.banner = QLabel("")
+        self.banner.setObjectName("banner")
+        self.banner.setWordWrap(True)
+        self.banner.setVisible(False)
+        lay.addWidget(self.banner)
+        head = QHBoxLayout()
+        self.session_label = QLabel("No session running")
+        self.session_label.setObjectName("subtitle")
+        head.addWidget(self.session_label, 1)
+        self.training_label = QLabel("Training: off")
+        head.addWidget(self.training_label)
+        self.pause_button = QPushButton("Pause (operator)")
+        self.pause_button.clicked.connect(self.sig_pause_clicked)
+        head.addWidget(self.pause_button)
+        self.stop_button = QPushButton("Stop session…")
+        self.stop_button.setObjectName("danger")
+        self.stop_button.clicked.connect(self.sig_stop_clicked)
+        head.addWidget(self.stop_button)
+        lay.addLayout(head)
+        grid = QGridLayout()
+        self.values: dict[str, QLabel] = {}
+        for i, (key, label) in enumerate([
+            ("env_steps", "Environment steps"), ("human_steps", "Human steps"),
+            ("attention", "Attention rate"), ("takeovers", "Takeovers"),
+            ("cost", "Safety cost"), ("episodes", "Episodes"),
+            ("last_eval", "Last evaluation"), ("updates", "Gradient updates"),
+        ]):
+            name = QLabel(label)
+            name.setObjectName("hint")
+            val = QLabel("–")
+            val.setFont(theme.font(theme.BASE_PT + 4, bold=True))
+            grid.addWidget(name, 0 if i < 4 else 2, i % 4)
+            grid.addWidget(val, 1 if i < 4 else 3, i % 4)
+            self.values[key] = val
+        lay.addLayout(grid)
+        plots = pg.GraphicsLayoutWidget()
+        self.p_attention = plots.addPlot(title="Attention rate (human steps / env steps)")
+        self.p_cost = plots.addPlot(title="Cumulative safety cost")
+        plots.nextRow()
+        self.p_tendency = plots.addPlot(title="Gate intervention tendency")
+        self.p_loss = plots.addPlot(title="Training losses")
+        self.p_loss.addLegend(offset=(5, 5))
+        for p in (self.p_attention, self.p_cost, self.p_tendency, self.p_loss):
+            p.showGrid(x=True, y=True, alpha=0.25)
+            p.setLabel("bottom", "env step" if p is not self.p_loss else "update")
+        self.c_attention = self.p_attention.plot(pen=pg.mkPen(theme.HUMAN, width=2))
+        self.c_cost = self.p_cost.plot(pen=pg.mkPen(theme.ALERT, width=2))
+        self.c_tendency = self.p_tendency.plot(pen=pg.mkPen(theme.AGENT, width=1))
+        self.loss_curves: dict[str, Any] = {}
+        lay.addWidget(plots, 1)
+        self.reset()
+        self.timer = QTimer(self)
+        self.timer.setInterval(refresh_ms)
+        self.timer.timeout.connect(self.redraw)
+        self.timer.start()
+
+    def reset(self, label: str = "") -> None:
+        self.env_steps = self.human_steps = self.takeovers = self.episodes = self.updates = 0
+        self.cost = 0.0
+        self.last_eval = "–"
+        self.xs: list[int] = []
+        self.attention: list[float] = []
+        self.costs: list[float] = []
+        self.tendency: list[float] = []
+        self.losses: dict[str, list[float]] = {}
+        if label:
+            self.session_label.setText(label)
+        self._dirty = True
+
+    # -- feeds ---------------------------------------------------------------------------------
+    def on_events(self, events: list) -> None:
+        for ev in events:
+            kind = type(ev).__name__
+            if kind == "StepRecord":
+                self.env_steps += 1
+                if getattr(ev, "controller", "agent") == "human":
+                    self.human_steps += 1
+                self.cost += float(getattr(ev, "cost", 0.0))
+                self.xs.append(self.env_steps)
+                self.attention.append(self.human_steps / self.env_steps)
+                self.costs.append(self.cost)
+                t = getattr(ev, "gate_tendency", None)
+                self.tendency.append(float("nan") if t is None else float(t))
+            elif kind == "TakeoverRequested":
+                self.takeovers += 1
+            elif kind == "EpisodeEnded":
+                self.episodes += 1
+        self._dirty = True
+
+    def on_human_takeover(self) -> None:
+        """Human-gated conditions: count takeovers the participant started."""
+        self.takeovers += 1
+        self._dirty = True
+
+    def on_train_stats(self, stats: Any) -> None:
+        d = _stats_dict(stats)
+        self.updates = int(d.pop("updates", self.updates + 1)) if "updates" in d else self.updates + 1
+        for k, v in d.items():
+            self.losses.setdefault(k, []).append(v)
+        self.training_label.setText("Training: running")
+        self._dirty = True
+
+    def on_evaluation(self, summary: Any) -> None:
+        d = _stats_dict(summary)
+        parts = [f"{k} {v:.2f}" for k, v in d.items() if k in ("success_rate", "episodic_return", "episodic_cost")]
+        self.last_eval = ", ".join(parts) or str(summary)
+        self._dirty = True
+
+    def show_error(self, message: str) -> None:
+        first = message.strip().splitlines()[0] if message.strip() else "unknown error"
+        self.banner.setText(f"Training stopped with an error: {first}  (full traceback in the log)")
+        self.banner.setVisible(True)
+        self.training_label.setText("Training: FAILED")
+
+    def set_training(self, text: str) -> None:
+        self.training_label.setText(f"Training: {text}")
+
+    def set_paused(self, paused: bool) -> None:
+        self.pause_button.setText("Resume (operator)" if paused else "Pause (operator)")
+
+    # -- drawing -------------------------------------------------------------------------------
+    def redraw(self) -> None:
+        if not self._dirty:
+            return
+        self._dirty = False
+        v = self.values
+        v["env_steps"].setText(str(self.env_steps))
+        v["human_steps"].setText(str(self.human_steps))
+        v["attention"].setText(f"{self.human_steps / self.env_steps:.1%}" if self.env_steps else "–")
+        v["takeovers"].setText(str(self.takeovers))
+        v["cost"].setText(f"{self.cost:.0f}")
+        v["episodes"].setText(str(self.episodes))
+        v["last_eval"].setText(self.last_eval)
+        v["updates"].setText(str(self.updates))
+        xs = self.xs[-PLOT_WINDOW:]
+        self.c_attention.setData(xs, self.attention[-PLOT_WINDOW:])
+        self.c_cost.setData(xs, self.costs[-PLOT_WINDOW:])
+        self.c_tendency.setData(xs, self.tendency[-PLOT_WINDOW:], connect="finite")
+        palette = [theme.AGENT, theme.HUMAN, theme.OK, theme.ALERT, "#b07cff", "#00c2d1"]
+        for i, (k, ys) in enumerate(self.losses.items()):
+            if k not in self.loss_curves:
+                self.loss_curves[k] = self.p_loss.plot(pen=pg.mkPen(palette[i % len(palette)], width=1), name=k)
+            self.loss_curves[k].setData(ys[-PLOT_WINDOW:])

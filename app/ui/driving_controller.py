@@ -1,0 +1,285 @@
+"""Drives one block of the interaction loop from a QTimer and routes input to it.
+
+The controller adds no algorithm of its own: each tick it polls the input device, hands the
+sample to the on-screen participant, calls ``loop.step()`` and shows the result. The
+4-step takeover is the loop's state machine (ALERT -> HUMAN -> ASK_EVALUATION ->
+ASK_PREFERENCE -> AGENT); the controller only freezes the clock while the loop waits for
+the participant, shows the matching screen and forwards the answers. Key events go to the
+keyboard device at once (Qt event), the next tick polls them, so input is applied on the
+next control step. Rendering happens after the step on the same thread (MetaDrive is not
+thread-safe) and costs ~17 ms of the 100 ms budget at 10 Hz.
+
+The simulation clock is the number of control steps taken (``sim_steps``); it advances only
+on ticks, so stopping the timer (pause, prompts with ``freeze``) stops it.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections import deque
+from dataclasses import dataclass
+from typing import Any
+
+from PySide6.QtCore import QObject, Qt, QTimer, Signal
+
+from app.core.devices.base import Button, InputDevice
+from app.ui.participant import ScreenParticipant
+from app.ui.settings import UiSettings
+
+log = logging.getLogger("app.ui.driving")
+
+
+def state_name(loop: Any) -> str:
+    """The loop's LoopState as an upper-case name ('AGENT', 'ALERT', ...)."""
+    s = loop.state
+    return str(getattr(s, "name", s)).upper()
+
+
+@dataclass(frozen=True)
+class BlockSpec:
+    """What the controller needs to know about the block it drives."""
+
+    label: str
+    """Shown on screen, e.g. 'Practice' or 'Block 1 of 2'."""
+    env_steps: int
+    """Control steps in this block; the block ends at the first agent step past it."""
+    control_hz: float
+    """Wall-clock control rate (protocol control_hz x speedup)."""
+    human_gated: bool = False
+    """True: the participant takes over at will; no alerts, no gate meter."""
+    freeze_during_prompts: bool = True
+    evaluation_at_alert: bool = False
+    """Ask 'was taking over needed?' at the alert instead of after driving (protocol)."""
+    practice: bool = False
+
+
+class DrivingController(QObject):
+    """Runs a block: timer, device polling, loop stepping, takeover prompts, pause."""
+
+    sig_phase = Signal(str, dict)
+    """(phase, info): 'agent' | 'alert' | 'human' | 'ask_evaluation' | 'ask_preference' |
+    'handback' | 'paused' | 'resuming' | 'finished'; info carries e.g. steps_left, countdown."""
+    sig_events = Signal(list)
+    """(events): the loop's events of one control step (StepRecord, TakeoverRequested, ...)."""
+    sig_frame = Signal(object)
+    """(frame): the HxWx3 uint8 top-down frame rendered after a step."""
+    sig_pause = Signal(bool, str, float)
+    """(paused, by, t_mono): a pause began (True) or ended (False); by = 'participant'|'operator'."""
+    sig_alert = Signal()
+    """The gate requested a takeover (the screen plays the sound)."""
+    sig_takeover_acknowledged = Signal(float)
+    """(reaction_s): seconds from the alert to the take-over press."""
+    sig_block_finished = Signal()
+    sig_error = Signal(str)
+    """(message): an exception in a control step; the block is paused, the operator told."""
+
+    def __init__(self, loop: Any, env: Any, device: InputDevice, participant: ScreenParticipant,
+                 block: BlockSpec, settings: UiSettings | None = None, training: Any = None,
+                 updates_per_step: float = 1.0, parent: QObject | None = None) -> None:
+        super().__init__(parent)
+        self.loop = loop
+        self.env = env
+        self.device = device
+        self.participant = participant
+        self.block = block
+        self.settings = settings or UiSettings()
+        self.training = training
+        """A TrainingWorker (or None): gets an update budget per step."""
+        self.updates_per_step = updates_per_step
+        self.sim_steps = 0
+        self.paused = False
+        self.finished = False
+        self.phase = "idle"
+        self._countdown = 0
+        self._after_countdown = ""
+        self._alert_t0 = 0.0
+        self._eval_at_alert: tuple[int, float] | None = None
+        self.tick_times: deque[float] = deque(maxlen=20_000)
+        """time.perf_counter() at the start of each control step (jitter benchmark)."""
+        self.render_ms: deque[float] = deque(maxlen=20_000)
+        self.timer = QTimer(self)
+        self.timer.setTimerType(Qt.PreciseTimer)
+        self.timer.setInterval(max(1, round(1000.0 / block.control_hz)))
+        self.timer.timeout.connect(self.tick)
+        self.count_timer = QTimer(self)
+        self.count_timer.setInterval(self.settings.countdown_tick_ms)
+        self.count_timer.timeout.connect(self._count)
+        device.sig_button.connect(self.on_button)
+
+    # -- lifecycle --------------------------------------------------------------------------
+    def start(self) -> None:
+        self._enter("agent")
+        self.render()
+        self.timer.start()
+
+    def stop(self) -> None:
+        self.timer.stop()
+        self.count_timer.stop()
+        try:
+            self.device.sig_button.disconnect(self.on_button)
+        except (TypeError, ValueError, RuntimeError):
+            pass
+
+    def _enter(self, phase: str, **info: Any) -> None:
+        self.phase = phase
+        self.sig_phase.emit(phase, info)
+
+    # -- one control step -------------------------------------------------------------------
+    def tick(self) -> None:
+        if self.paused or self.finished:
+            return
+        state = state_name(self.loop)
+        if state not in ("AGENT", "HUMAN"):
+            self.timer.stop()  # the loop waits for the participant: the clock is frozen
+            return
+        if state == "AGENT" and self.sim_steps >= self.block.env_steps:
+            self.finish()
+            return
+        self.tick_times.append(time.perf_counter())
+        self.participant.set_sample(self.device.poll())
+        try:
+            events = self.loop.step()
+        except Exception as exc:  # a crash in a step must reach the operator, not vanish
+            log.exception("control step failed")
+            self.pause("error")
+            self.sig_error.emit(f"{type(exc).__name__}: {exc}")
+            return
+        self.sim_steps += 1
+        if self.training is not None:
+            self.training.add_budget(self.updates_per_step)
+        self.sig_events.emit(list(events))
+        self.render()
+        self._after_step()
+
+    def render(self) -> None:
+        t = time.perf_counter()
+        frame = self.env.topdown_frame(self.settings.frame_size)
+        self.render_ms.append((time.perf_counter() - t) * 1000.0)
+        self.sig_frame.emit(frame)
+
+    def _after_step(self) -> None:
+        state = state_name(self.loop)
+        if state == "ALERT":
+            self.timer.stop()
+            self._alert_t0 = time.monotonic()
+            self._eval_at_alert = None
+            self.sig_alert.emit()
+            self._enter("alert", ask_evaluation=self.block.evaluation_at_alert)
+        elif state == "HUMAN":
+            self._enter("human", steps_left=self._steps_left())
+        elif state == "ASK_EVALUATION":
+            self.timer.stop()
+            if self._eval_at_alert is not None:
+                self.answer_evaluation(*self._eval_at_alert)
+            else:
+                self._enter("ask_evaluation")
+        elif state == "ASK_PREFERENCE":
+            self.timer.stop()
+            self._enter("ask_preference")
+        elif self.phase != "agent":
+            self._enter("agent")
+
+    def _steps_left(self) -> int | None:
+        left = getattr(self.loop, "human_steps_left", None)
+        return int(left() if callable(left) else left) if left is not None else None
+
+    # -- the takeover --------------------------------------------------------------------------
+    def acknowledge_takeover(self) -> bool:
+        """The participant pressed take-over at the alert (agent-gated)."""
+        if state_name(self.loop) != "ALERT" or self.paused:
+            return False
+        if self.block.evaluation_at_alert and self._eval_at_alert is None:
+            return False  # the evaluation is asked first, at the alert
+        reaction = time.monotonic() - self._alert_t0
+        self.loop.acknowledge_takeover()
+        self.sig_takeover_acknowledged.emit(reaction)
+        self._enter("human", steps_left=self._steps_left())
+        self.timer.start()
+        return True
+
+    def answer_evaluation(self, value: int, rt_s: float) -> None:
+        if state_name(self.loop) == "ALERT":  # evaluation asked at the alert: keep it for later
+            self._eval_at_alert = (int(value), float(rt_s))
+            self._enter("alert", ask_evaluation=False)
+            return
+        self.loop.answer_evaluation(int(value), float(rt_s))
+        self._eval_at_alert = None
+        self._after_answer()
+
+    def answer_preference(self, value: float, rt_s: float) -> None:
+        self.loop.answer_preference(float(value), float(rt_s))
+        self._after_answer()
+
+    def _after_answer(self) -> None:
+        state = state_name(self.loop)
+        if state == "ASK_PREFERENCE":
+            self._enter("ask_preference")
+        elif state in ("AGENT", "HUMAN"):
+            self._start_countdown(self.settings.handback_countdown_s, "handback")
+
+    # -- pause ----------------------------------------------------------------------------------
+    def pause(self, by: str = "participant") -> None:
+        if self.paused or self.finished:
+            return
+        self.paused = True
+        self.timer.stop()
+        self.count_timer.stop()
+        self._resume_phase = self.phase
+        self.sig_pause.emit(True, by, time.monotonic())
+        self._enter("paused", by=by)
+
+    def resume(self, by: str = "participant") -> None:
+        if not self.paused or self.phase == "resuming":
+            return
+        self.sig_pause.emit(False, by, time.monotonic())
+        self._start_countdown(self.settings.resume_countdown_s, "resuming")
+
+    def _start_countdown(self, seconds: int, phase: str) -> None:
+        self._countdown = seconds
+        self._after_countdown = phase
+        self._enter(phase, countdown=seconds)
+        if seconds <= 0:
+            self._countdown_done()
+        else:
+            self.count_timer.start()
+
+    def _count(self) -> None:
+        self._countdown -= 1
+        if self._countdown <= 0:
+            self.count_timer.stop()
+            self._countdown_done()
+        else:
+            self._enter(self._after_countdown, countdown=self._countdown)
+
+    def _countdown_done(self) -> None:
+        if self._after_countdown == "resuming":
+            self.paused = False
+            back = getattr(self, "_resume_phase", "agent")
+            if back in ("alert", "ask_evaluation", "ask_preference"):
+                self._enter(back)  # the question is shown again; the clock stays frozen
+                return
+        state = state_name(self.loop)
+        self._enter("human" if state == "HUMAN" else "agent")
+        self.timer.start()
+
+    # -- input ----------------------------------------------------------------------------------
+    def on_button(self, name: str, t_mono: float = 0.0) -> None:
+        """A device button press (keyboard via the device, wheel, CAN)."""
+        if name == Button.PAUSE:
+            self.resume() if self.paused else self.pause("participant")
+            return
+        if self.paused:
+            if name == Button.CONFIRM and self.phase == "paused":
+                self.resume()
+            return
+        if name == Button.TAKE_OVER and self.phase == "alert":
+            self.acknowledge_takeover()
+
+    def finish(self) -> None:
+        if self.finished:
+            return
+        self.finished = True
+        self.stop()
+        self._enter("finished")
+        self.sig_block_finished.emit()
