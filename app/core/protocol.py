@@ -1,0 +1,500 @@
+"""Study protocols: one TOML file says everything about a study, validated on load.
+
+``load_protocol(path)`` parses the file, validates the whole of it with pydantic
+(unknown keys are errors, never ignored) and raises one ``ConfigError`` listing
+*every* problem, each with its dotted field path and the line in the file, e.g.::
+
+    study_protocols/pilot.toml: 2 problems
+      line 14: conditions[1].takeover_steps: Input should be greater than or equal to 1
+      line 31: latency.distribution: Input should be 'none', 'constant', 'uniform' or 'normal'
+
+tomllib gives no line numbers, so ``_KeyLines`` finds each key's line with a small
+scan of the file (table headers, array-of-table counters, dotted keys): good enough
+for error messages. The schema's defaults are the only defaults of a study besides
+``agsa/config.py``; a condition's algorithm settings are overrides of ``AGSAConfig``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib
+import re
+import tomllib
+from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from agsa.config import AGSAConfig, EnvConfig, MapBlock, with_overrides
+from agsa.errors import ConfigError
+from app.core.counterbalance import latin_square_order
+from app.core.questionnaires import SHIPPED, Instrument, Item
+
+APP_ROOT = Path(__file__).resolve().parents[2]
+"""The application folder; relative text paths in a protocol resolve against it (after the protocol's folder)."""
+PROTOCOL_DIR = APP_ROOT / "study_protocols"
+
+# Condition methods accepted until agsa/conditions.py provides the registry (issue 4's list).
+FALLBACK_METHODS = (
+    "agsa", "pvp", "rlif", "ensemble-dagger", "failure-prediction", "dagger", "bc",
+    "agsa-fp-gate", "agsa-ensemble-gate", "agsa-no-pref", "agsa-no-eval", "agsa-rpsi-as-rpi",
+)
+LABEL_RE = r"^[A-Za-z0-9]+(-[A-Za-z0-9]+)*$"
+"""Condition and instrument names: alphanumeric with inner dashes (safe in BIDS-like file names)."""
+
+
+def known_methods() -> tuple[str, ...]:
+    """Condition methods: agsa.conditions' registry plus the issue's list of planned names.
+
+    The planned names stay accepted while their baselines are still being registered,
+    so a protocol naming them loads; building a condition that is not registered yet
+    fails at run time with the registry's own message. Any other name is an error here.
+    """
+    try:
+        mod = importlib.import_module("agsa.conditions")
+    except ModuleNotFoundError:
+        return FALLBACK_METHODS
+    names = getattr(mod, "condition_names", None)
+    registered = list(names()) if callable(names) else list(getattr(mod, "CONDITIONS", {}))
+    return tuple(dict.fromkeys([*registered, *FALLBACK_METHODS]))
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class StudySection(_Model):
+    """Who runs the study and how participants are named."""
+
+    name: Annotated[str, Field(min_length=1)]
+    """Short study name, shown on the operator screen and in exports."""
+    version: str = "1"
+    """Version of this protocol; bump when anything a participant sees changes."""
+    description: str = ""
+    participant_id_pattern: str = r"^P[0-9]{3,6}$"
+    """Pseudonymous IDs must match this (alphanumeric as BIDS labels want); names never do."""
+    sessions_per_participant: Annotated[int, Field(ge=1)] = 1
+
+    @field_validator("participant_id_pattern")
+    @classmethod
+    def _pattern_ok(cls, v: str) -> str:
+        try:
+            rx = re.compile(v)
+        except re.error as exc:
+            raise ValueError(f"not a valid regular expression: {exc}") from None
+        if rx.fullmatch("P001 x") or rx.fullmatch("a b"):
+            raise ValueError("the pattern must not accept spaces (IDs become file names)")
+        if not v.startswith("^") or not v.endswith("$"):
+            raise ValueError("the pattern must be anchored with ^ and $")
+        return v
+
+
+class Condition(_Model):
+    """One condition: a method from the registry with its hyperparameters."""
+
+    name: Annotated[str, Field(pattern=LABEL_RE)]
+    """Unique name in this protocol (used in the order, the database and file names)."""
+    method: str | None = None
+    """Registry name of the algorithm (agsa, pvp, ...); defaults to ``name``."""
+    label: str = ""
+    """Human-readable label for the report."""
+    takeover_steps: Annotated[int, Field(ge=1, le=100)] | None = None
+    """T (paper: 4); None keeps agsa/config.py's default."""
+    pref_reward_ratio: Annotated[float, Field(ge=0.0)] | None = None
+    """lambda (paper: 0.03)."""
+    learner: Literal["td3", "sac"] | None = None
+    """Learner algorithm (paper: TD3 for MetaDrive)."""
+    overrides: dict[str, Any] = {}
+    """Any further AGSAConfig fields, nested as in agsa/config.py (e.g. gating.eval_centred = true)."""
+
+    @property
+    def method_name(self) -> str:
+        return self.method or self.name
+
+    @model_validator(mode="after")
+    def _check(self) -> Condition:
+        problems = []
+        methods = known_methods()
+        if self.method_name not in methods:
+            problems.append(f"unknown method '{self.method_name}'; known: {', '.join(methods)}")
+        try:
+            self.agsa_config()
+        except ConfigError as exc:
+            problems.append(f"overrides: {exc}")
+        if problems:
+            raise ValueError("; ".join(problems))
+        return self
+
+    def agsa_config(self) -> AGSAConfig:
+        """AGSAConfig with this condition's settings applied on top of the defaults."""
+        ov: dict[str, Any] = {}
+        if self.takeover_steps is not None:
+            ov["takeover_steps"] = self.takeover_steps
+        if self.pref_reward_ratio is not None:
+            ov["pref_reward_ratio"] = self.pref_reward_ratio
+        if self.learner is not None:
+            ov["learner"] = {"algo": self.learner}
+        cfg = with_overrides(AGSAConfig(), ov)
+        return with_overrides(cfg, self.overrides)
+
+
+class OrderSection(_Model):
+    """How conditions are ordered per participant."""
+
+    scheme: Literal["latin-square", "fixed"] = "latin-square"
+    """latin-square: Williams design from the participant number; fixed: ``fixed`` for everyone."""
+    fixed: list[str] = []
+    """The order for scheme = "fixed" (condition names)."""
+
+
+class MapsSection(_Model):
+    start_seed: Annotated[int, Field(ge=0)]
+    num_scenarios: Annotated[int, Field(ge=1)]
+    traffic_density: Annotated[float, Field(ge=0.0, le=1.0)] = 0.05
+    accident_prob: Annotated[float, Field(ge=0.0, le=1.0)] = 0.8
+
+    def block(self) -> MapBlock:
+        return MapBlock(self.start_seed, self.num_scenarios, self.traffic_density, self.accident_prob)
+
+
+class EnvironmentSection(_Model):
+    """The simulator and the timing of control."""
+
+    train_maps: MapsSection
+    test_maps: MapsSection
+    horizon: Annotated[int, Field(ge=10)] = 1000
+    control_hz: Annotated[float, Field(gt=0.0, le=100.0)] = 10.0
+    """Control steps per wall-clock second at speed-up 1 (MetaDrive step = 0.1 s -> 10 Hz is real time)."""
+    speedup: Annotated[float, Field(gt=0.0, le=10.0)] = 1.0
+    """Simulation speed-up: wall-clock control rate = control_hz * speedup (paper: mimics remote operation)."""
+
+    @model_validator(mode="after")
+    def _disjoint(self) -> EnvironmentSection:
+        if self.train_maps.block().overlaps(self.test_maps.block()):
+            raise ValueError("train_maps and test_maps overlap; the two seed blocks must be disjoint")
+        return self
+
+
+class LatencySection(_Model):
+    """Injected control latency between the participant's input and the simulator (milliseconds)."""
+
+    distribution: Literal["none", "constant", "uniform", "normal"] = "none"
+    mean_ms: Annotated[float, Field(ge=0.0)] = 0.0
+    """constant: the delay; normal: its mean."""
+    std_ms: Annotated[float, Field(ge=0.0)] = 0.0
+    """normal: standard deviation (truncated to [min_ms, max_ms])."""
+    min_ms: Annotated[float, Field(ge=0.0)] = 0.0
+    max_ms: Annotated[float, Field(ge=0.0, le=5000.0)] = 0.0
+
+    @model_validator(mode="after")
+    def _consistent(self) -> LatencySection:
+        if self.distribution in ("uniform", "normal") and self.max_ms < self.min_ms:
+            raise ValueError(f"max_ms ({self.max_ms}) is below min_ms ({self.min_ms})")
+        if self.distribution == "uniform" and self.max_ms == 0.0:
+            raise ValueError("uniform latency needs max_ms > 0")
+        return self
+
+
+class BlocksSection(_Model):
+    """Length and structure of the condition blocks."""
+
+    env_steps: Annotated[int, Field(ge=1)] = 20_000
+    """Environment-step budget of each training block (paper: 20K)."""
+    practice_steps: Annotated[int, Field(ge=0)] = 600
+    """Length of the practice block before the first condition (0 = none)."""
+    test_episodes: Annotated[int, Field(ge=0)] = 50
+    """Held-out evaluation episodes of the learning agent after each block (0 = none)."""
+    checkpoint_every: Annotated[int, Field(ge=1)] = 2_000
+    """Save a checkpoint every this many environment steps; resuming restarts from the last one."""
+    freeze_during_prompts: bool = True
+    """Pause the simulation while the alert and the feedback prompts are shown."""
+    evaluation_timing: Literal["at-alert", "after-driving"] = "after-driving"
+    """Ask 'was this takeover needed?' when the alert appears, or after the participant drove T steps."""
+    prompt_timeout_s: Annotated[float, Field(gt=0.0)] | None = None
+    """Optional limit on the feedback prompts; None waits for an answer."""
+    break_between_blocks_s: Annotated[float, Field(ge=0.0)] = 0.0
+    """Minimum rest between blocks (the app shows a countdown)."""
+
+
+class TextsSection(_Model):
+    """Files shown to the participant; the text's hash is stored with the consent record."""
+
+    consent: str
+    consent_version: Annotated[str, Field(min_length=1)]
+    instructions: str
+    debriefing: str | None = None
+    consent_choices: list[str] = []
+    """Optional extra consent choices (each a yes/no the participant answers), stored with the consent."""
+
+
+class LikertItemSpec(_Model):
+    id: Annotated[str, Field(pattern=r"^[A-Za-z][A-Za-z0-9_]*$")]
+    text: Annotated[str, Field(min_length=1)]
+    low: int = 1
+    high: int = 5
+    step: Annotated[int, Field(ge=1)] = 1
+    anchor_low: str = ""
+    anchor_high: str = ""
+    direction: Literal["higher-better", "lower-better", "neutral"] = "neutral"
+
+    @model_validator(mode="after")
+    def _range(self) -> LikertItemSpec:
+        if self.high <= self.low:
+            raise ValueError(f"high ({self.high}) must be above low ({self.low})")
+        if (self.high - self.low) % self.step:
+            raise ValueError(f"step {self.step} does not divide the range {self.low}..{self.high}")
+        return self
+
+
+class InstrumentSpec(_Model):
+    """A lab's own Likert instrument."""
+
+    id: Annotated[str, Field(pattern=r"^[A-Za-z0-9]+$")]
+    version: Annotated[str, Field(min_length=1)]
+    title: str
+    instructions: str = ""
+    randomize_order: bool = False
+    items: Annotated[list[LikertItemSpec], Field(min_length=1)]
+
+    def instrument(self) -> Instrument:
+        items = tuple(
+            Item(i.id, i.text, i.low, i.high, i.step, i.anchor_low, i.anchor_high, i.direction) for i in self.items
+        )
+        return Instrument(self.id, self.version, self.title, self.instructions, items, self.randomize_order,
+                          source="study protocol")
+
+
+class QuestionnairesSection(_Model):
+    after_block: list[str] = ["agsa3item"]
+    """Instruments after each condition block, in this order."""
+    after_session: list[str] = []
+    """Instruments once at the end of the session."""
+    custom: list[InstrumentSpec] = []
+
+
+class ProtocolModel(_Model):
+    """The whole protocol file."""
+
+    study: StudySection
+    conditions: Annotated[list[Condition], Field(min_length=1)]
+    order: OrderSection = OrderSection()
+    environment: EnvironmentSection
+    latency: LatencySection = LatencySection()
+    blocks: BlocksSection = BlocksSection()
+    texts: TextsSection
+    questionnaires: QuestionnairesSection = QuestionnairesSection()
+
+
+Problem = tuple[tuple[str | int, ...], str]
+
+
+def _cross_checks(m: ProtocolModel, base: Path) -> list[Problem]:
+    """Checks across sections, run after the structure validated."""
+    probs: list[Problem] = []
+    names = [c.name for c in m.conditions]
+    for i, n in enumerate(names):
+        if names.index(n) != i:
+            probs.append((("conditions", i, "name"), f"duplicate condition name '{n}'"))
+    if m.order.scheme == "fixed":
+        if sorted(m.order.fixed) != sorted(set(names)) or len(m.order.fixed) != len(names):
+            probs.append((("order", "fixed"), f"must list every condition exactly once ({', '.join(names)})"))
+    elif m.order.fixed:
+        probs.append((("order", "fixed"), "only used with scheme = \"fixed\"; remove it or change the scheme"))
+    for key in ("consent", "instructions", "debriefing"):
+        rel = getattr(m.texts, key)
+        if rel is not None and resolve_text(rel, base) is None:
+            probs.append((("texts", key), f"file not found: {rel} (relative to {base} or {APP_ROOT})"))
+    custom_ids = [c.id for c in m.questionnaires.custom]
+    for i, cid in enumerate(custom_ids):
+        if cid in SHIPPED:
+            probs.append((("questionnaires", "custom", i, "id"), f"'{cid}' is a shipped instrument; pick another id"))
+    known = set(SHIPPED) | set(custom_ids)
+    for key in ("after_block", "after_session"):
+        for i, iid in enumerate(getattr(m.questionnaires, key)):
+            if iid not in known:
+                probs.append((("questionnaires", key, i), f"unknown instrument '{iid}'; known: {', '.join(sorted(known))}"))
+    return probs
+
+
+def resolve_text(rel: str, base: Path) -> Path | None:
+    """A text file named in a protocol: relative to the protocol's folder, else to the app folder."""
+    p = Path(rel)
+    for cand in ([p] if p.is_absolute() else [base / p, APP_ROOT / p]):
+        if cand.is_file():
+            return cand
+    return None
+
+
+@dataclass(frozen=True)
+class Protocol:
+    """A validated study protocol and where it came from."""
+
+    model: ProtocolModel
+    path: Path
+    sha256: str
+    """Hash of the file's bytes: stored with every session and in every export."""
+    text: str
+    """The file's text, stored with the session so the study can be rerun exactly."""
+
+    @property
+    def name(self) -> str:
+        return self.model.study.name
+
+    @property
+    def conditions(self) -> list[str]:
+        return [c.name for c in self.model.conditions]
+
+    def condition(self, name: str) -> Condition:
+        for c in self.model.conditions:
+            if c.name == name:
+                return c
+        raise ConfigError(f"protocol '{self.name}' has no condition '{name}'")
+
+    def order_for(self, participant_number: int) -> list[str]:
+        """The condition order for a participant number (>= 1); same number, same order."""
+        if self.model.order.scheme == "fixed":
+            return list(self.model.order.fixed)
+        return latin_square_order(self.conditions, participant_number)
+
+    def env_config(self) -> EnvConfig:
+        e = self.model.environment
+        return EnvConfig(train_maps=e.train_maps.block(), test_maps=e.test_maps.block(), horizon=e.horizon,
+                         control_dt=EnvConfig().control_dt)
+
+    def agsa_config(self, condition_name: str) -> AGSAConfig:
+        return self.condition(condition_name).agsa_config()
+
+    @cached_property
+    def instruments(self) -> dict[str, Instrument]:
+        out = dict(SHIPPED)
+        out.update({c.id: c.instrument() for c in self.model.questionnaires.custom})
+        return out
+
+    def instrument(self, instrument_id: str) -> Instrument:
+        try:
+            return self.instruments[instrument_id]
+        except KeyError:
+            raise ConfigError(f"protocol '{self.name}' has no instrument '{instrument_id}'") from None
+
+    def after_block_instruments(self) -> list[Instrument]:
+        return [self.instruments[i] for i in self.model.questionnaires.after_block]
+
+    def after_session_instruments(self) -> list[Instrument]:
+        return [self.instruments[i] for i in self.model.questionnaires.after_session]
+
+    def text_path(self, key: Literal["consent", "instructions", "debriefing"]) -> Path | None:
+        rel = getattr(self.model.texts, key)
+        return None if rel is None else resolve_text(rel, self.path.parent)
+
+    def read_text(self, key: Literal["consent", "instructions", "debriefing"]) -> str:
+        p = self.text_path(key)
+        return "" if p is None else p.read_text(encoding="utf-8")
+
+    def check_participant_id(self, participant_id: str) -> str:
+        if not re.fullmatch(self.model.study.participant_id_pattern, participant_id or ""):
+            raise ConfigError(
+                f"participant ID {participant_id!r} does not match the pattern "
+                f"{self.model.study.participant_id_pattern} (pseudonymous IDs only, never a name)"
+            )
+        return participant_id
+
+
+def load_protocol(path: str | Path) -> Protocol:
+    """Read and validate a protocol file; raise ConfigError listing every problem with path and line."""
+    path = Path(path)
+    try:
+        raw_bytes = path.read_bytes()
+    except OSError as exc:
+        raise ConfigError(f"cannot read protocol file {path}: {exc.strerror}") from None
+    text = raw_bytes.decode("utf-8", errors="replace")
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    lines = _KeyLines(text)
+    try:
+        model = ProtocolModel.model_validate(data)
+    except ValidationError as exc:
+        probs: list[Problem] = [(tuple(e["loc"]), _message(e)) for e in exc.errors()]
+        raise ConfigError(_format(path, probs, lines)) from None
+    probs = _cross_checks(model, path.parent)
+    if probs:
+        raise ConfigError(_format(path, probs, lines))
+    return Protocol(model=model, path=path, sha256=hashlib.sha256(raw_bytes).hexdigest(), text=text)
+
+
+def shipped_protocols() -> list[Path]:
+    return sorted(PROTOCOL_DIR.glob("*.toml"))
+
+
+def _message(err: Any) -> str:
+    msg = str(err["msg"])
+    if err["type"] == "extra_forbidden":
+        return "unknown key (not part of the protocol schema)"
+    return msg.removeprefix("Value error, ")
+
+
+def _dotted(loc: tuple[str | int, ...]) -> str:
+    out = ""
+    for part in loc:
+        out += f"[{part}]" if isinstance(part, int) else (f".{part}" if out else str(part))
+    return out
+
+
+def _format(path: Path, probs: list[Problem], lines: _KeyLines) -> str:
+    rows = []
+    for loc, msg in probs:
+        ln = lines.find(loc)
+        rows.append(f"line {ln}: {_dotted(loc)}: {msg}" if ln else f"{_dotted(loc)}: {msg}")
+    head = f"{path}: {len(rows)} problem{'s' if len(rows) != 1 else ''}"
+    return head + "; " + "; ".join(rows) if len(rows) == 1 else head + "\n  " + "\n  ".join(rows)
+
+
+class _KeyLines:
+    """Map key paths of a TOML text to line numbers by a light scan (not a full parser)."""
+
+    _header = re.compile(r"^\s*(\[\[?)\s*([^\]]+?)\s*\]\]?\s*(#.*)?$")
+    _key = re.compile(r"^\s*([A-Za-z0-9_\-\.\"' ]+?)\s*=")
+
+    def __init__(self, text: str) -> None:
+        self.lines: dict[tuple[str | int, ...], int] = {}
+        counters: dict[tuple[str | int, ...], int] = {}
+        table: tuple[str | int, ...] = ()
+        for n, line in enumerate(text.splitlines(), start=1):
+            m = self._header.match(line)
+            if m:
+                parts = self._split(m.group(2))
+                prefix = self._resolve(parts[:-1], counters)
+                if m.group(1) == "[[":
+                    key = (*prefix, parts[-1])
+                    counters[key] = counters.get(key, -1) + 1
+                    table = (*key, counters[key])
+                else:
+                    table = (*prefix, parts[-1])
+                self.lines.setdefault(table, n)
+                continue
+            k = self._key.match(line)
+            if k and not line.lstrip().startswith("#"):
+                self.lines.setdefault((*table, *self._split(k.group(1))), n)
+
+    @staticmethod
+    def _split(dotted: str) -> list[str]:
+        return [p.strip().strip("\"'") for p in dotted.split(".")]
+
+    @staticmethod
+    def _resolve(parts: list[str], counters: dict[tuple[str | int, ...], int]) -> tuple[str | int, ...]:
+        # [conditions.overrides] inside [[conditions]] refers to the latest array element.
+        out: tuple[str | int, ...] = ()
+        for p in parts:
+            out = (*out, p)
+            if out in counters:
+                out = (*out, counters[out])
+        return out
+
+    def find(self, loc: tuple[str | int, ...]) -> int | None:
+        for cut in range(len(loc), 0, -1):
+            if loc[:cut] in self.lines:
+                return self.lines[loc[:cut]]
+        return None

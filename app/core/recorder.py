@@ -1,0 +1,111 @@
+"""Writes the interaction loop's events to the study database.
+
+The same recorder serves the desktop app and the headless ``simulate`` command:
+``Recorder(store, block_id).attach(loop)`` connects it to ``loop.sig_event``
+(docs/contracts.md), or a caller hands it each event list ``loop.step()`` returns
+with ``record_all``. Use one of the two, not both, or events are written twice
+(steps are idempotent by (block, env_step); takeovers are not).
+
+Event types are matched by class name, so this module does not import agsa.loop
+and works with any object carrying the contract's fields:
+
+* ``StepRecord`` -> one buffered step row (committed within a second);
+* ``TakeoverRequested`` -> a takeover row committed at once (status 'requested');
+* ``SegmentFinished`` -> that row completed with I, p and response times, committed at once;
+* ``EpisodeEnded`` -> one episode row, committed at once.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Iterable
+from typing import Any
+
+from app.core.storage import StudyStore
+
+log = logging.getLogger("app.core.recorder")
+
+
+class Recorder:
+    """Routes loop events of one block to the store."""
+
+    def __init__(self, store: StudyStore, block_id: int, step_offset: int = 0) -> None:
+        self.store = store
+        self.block_id = block_id
+        self.step_offset = int(step_offset)
+        """Added to env_step (a resumed attempt whose fresh loop counts from 0 continues the checkpoint's count)."""
+        self._open_takeover: int | None = None
+        self.counts: dict[str, int] = {}
+        self._loop: Any = None
+
+    def attach(self, loop: Any) -> Recorder:
+        """Connect to ``loop.sig_event`` (psygnal); returns self."""
+        self._loop = loop
+        loop.sig_event.connect(self.record)
+        return self
+
+    def detach(self) -> None:
+        if self._loop is not None:
+            self._loop.sig_event.disconnect(self.record)
+            self._loop = None
+        self.store.flush()
+
+    def record_all(self, events: Iterable[Any]) -> None:
+        for ev in events:
+            self.record(ev)
+
+    def record(self, event: Any) -> None:
+        kind = type(event).__name__
+        self.counts[kind] = self.counts.get(kind, 0) + 1
+        handler = getattr(self, f"_on_{kind}", None)
+        if handler is not None:
+            handler(event)
+
+    def _step(self, ev: Any, name: str = "env_step") -> int:
+        return int(getattr(ev, name)) + self.step_offset
+
+    def _on_StepRecord(self, ev: Any) -> None:  # noqa: N802 - event class name
+        row = {k: getattr(ev, k, None) for k in (
+            "episode", "map_seed", "controller", "agent_action", "executed_action", "gate_tendency", "gate_q0",
+            "gate_q1", "cost", "reward", "success", "route_completion", "done")}
+        row["env_step"] = self._step(ev)
+        self.store.add_step(self.block_id, row)
+
+    def _on_TakeoverRequested(self, ev: Any) -> None:  # noqa: N802
+        self._open_takeover = self.store.add_takeover_request(self.block_id, self._step(ev),
+                                                              getattr(ev, "tendency", None))
+
+    def _on_SegmentFinished(self, ev: Any) -> None:  # noqa: N802
+        start = self._first(ev, "start_env_step", "start_step", "start")
+        end = self._first(ev, "end_env_step", "end_step", "end")
+        if self._open_takeover is None:
+            # A segment without a recorded request (e.g. a human-gated baseline): record both now.
+            self._open_takeover = self.store.add_takeover_request(self.block_id, int(start or 0) + self.step_offset,
+                                                                  None)
+        self.store.finish_takeover(
+            self._open_takeover,
+            segment_index=int(self._first(ev, "segment_index", "index", "segment") or 0),
+            start_step=int(start or 0) + self.step_offset,
+            end_step=int(end or 0) + self.step_offset,
+            evaluation=self._first(ev, "evaluation", "I", "i"),
+            evaluation_rt_s=self._first(ev, "evaluation_rt_s", "eval_rt_s", "evaluation_rt"),
+            preference=self._first(ev, "preference", "p"),
+            preference_rt_s=self._first(ev, "preference_rt_s", "pref_rt_s", "preference_rt"),
+        )
+        self._open_takeover = None
+
+    def _on_EpisodeEnded(self, ev: Any) -> None:  # noqa: N802
+        row = {k: getattr(ev, k, None) for k in (
+            "episode", "map_seed", "return_", "ret", "episode_return", "cost", "success", "route_completion",
+            "length", "ended_in_takeover", "env_step")}
+        if getattr(ev, "env_step", None) is not None:
+            row["env_step"] = self._step(ev)
+        self.store.add_episode(self.block_id, row)
+
+    @staticmethod
+    def _first(ev: Any, *names: str) -> Any:
+        for n in names:
+            v = getattr(ev, n, None)
+            if v is not None:
+                return v
+        return None

@@ -1,0 +1,630 @@
+"""The study database: one SQLite file (stdlib sqlite3), written as the session goes.
+
+Durability (PsychoPy's users lost data written only at exit; PVP's monitor dropped
+its last chunk): every answer, takeover segment, questionnaire item, consent,
+pause, note and checkpoint is committed the moment it is recorded. Control steps
+arrive at 10-50 Hz and are buffered, then committed in small batches: a batch is
+written when a step arrives and the oldest buffered step is ``flush_interval_s``
+old, and a background flusher thread does the same when steps stop arriving (a
+paused block, a long prompt), so the database is never more than about
+``1.5 * flush_interval_s`` (0.75 s by default) behind.
+
+Threading: one connection, opened with ``check_same_thread=False`` and guarded by
+one re-entrant lock, shared by the caller's threads and the flusher. A second
+connection for the flusher would contend for the same write lock anyway; one
+lock keeps the order of writes obvious (pending steps are flushed before an
+answer is committed, so the file's order matches the session's).
+
+Journal: WAL (readers such as the operator's screens never block the writer) with
+``synchronous=FULL``: each commit is fsynced, so a committed answer survives even
+a power cut, not only a crash of the app. At our commit rate (a few per second)
+the fsyncs cost little (see BENCHMARKS.md, benchmarks/bench_storage.py).
+
+All SQL is parameterised; table and column names are never built from input.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import re
+import sqlite3
+import threading
+import time
+from collections.abc import Iterable, Sequence
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from agsa.errors import UserError
+from app.core.migrations import MIGRATIONS, SCHEMA_VERSION
+from app.core.questionnaires import Answer
+
+log = logging.getLogger("app.core.storage")
+
+DEFAULT_DB = Path("data") / "agsa_study.sqlite"
+"""Default database path, relative to the working directory (``--db PATH`` overrides it)."""
+STEP_FLUSH_INTERVAL_S = 0.5
+"""Buffered steps are committed once the oldest is this old (guarantee: <= 1 s behind)."""
+DEFAULT_ID_PATTERN = r"^P[0-9]{3,6}$"
+"""Participant ID pattern when no protocol pattern is given (the protocol schema's default)."""
+
+_STEP_COLS = (
+    "block_id", "env_step", "episode", "map_seed", "t_mono", "controller", "agent_steer", "agent_throttle",
+    "exec_steer", "exec_throttle", "gate_tendency", "gate_q0", "gate_q1", "cost", "reward", "success",
+    "route_completion", "done",
+)
+_INSERT_STEP = f"INSERT OR REPLACE INTO steps ({', '.join(_STEP_COLS)}) VALUES ({', '.join('?' * len(_STEP_COLS))})"  # noqa: S608 - constant column list
+
+
+_SESSIONS = "SELECT session_id FROM sessions WHERE participant_id = :pid"
+_BLOCKS = f"SELECT block_id FROM blocks WHERE session_id IN ({_SESSIONS})"  # noqa: S608 - constant
+_WITHDRAW_SQL = (
+    # A checkpoint trained on this participant's data holds it too, even if another session made it.
+    f"DELETE FROM checkpoints WHERE block_id IN ({_BLOCKS}) OR checkpoint_id IN"  # noqa: S608 - constant
+    f" (SELECT checkpoint_id FROM checkpoint_sessions WHERE session_id IN ({_SESSIONS}))",
+    f"DELETE FROM steps WHERE block_id IN ({_BLOCKS})",  # noqa: S608 - constant
+    f"DELETE FROM takeovers WHERE block_id IN ({_BLOCKS})",  # noqa: S608 - constant
+    f"DELETE FROM episodes WHERE block_id IN ({_BLOCKS})",  # noqa: S608 - constant
+    f"DELETE FROM training_progress WHERE block_id IN ({_BLOCKS})",  # noqa: S608 - constant
+    f"DELETE FROM evaluations WHERE block_id IN ({_BLOCKS})",  # noqa: S608 - constant
+    f"DELETE FROM answers WHERE session_id IN ({_SESSIONS})",  # noqa: S608 - constant
+    f"DELETE FROM pauses WHERE session_id IN ({_SESSIONS})",  # noqa: S608 - constant
+    f"DELETE FROM device_events WHERE session_id IN ({_SESSIONS})",  # noqa: S608 - constant
+    f"DELETE FROM consent WHERE session_id IN ({_SESSIONS})",  # noqa: S608 - constant
+    f"DELETE FROM notes WHERE participant_id = :pid OR session_id IN ({_SESSIONS})",  # noqa: S608 - constant
+    "DELETE FROM files WHERE participant_id = :pid",
+    f"DELETE FROM checkpoint_sessions WHERE session_id IN ({_SESSIONS})",  # noqa: S608 - constant
+    f"DELETE FROM blocks WHERE session_id IN ({_SESSIONS})",  # noqa: S608 - constant
+    "DELETE FROM sessions WHERE participant_id = :pid",
+    "DELETE FROM export_participants WHERE participant_id = :pid",
+    "DELETE FROM participants WHERE participant_id = :pid",
+)
+"""Withdrawal, child tables first; each statement takes the participant ID as :pid."""
+
+
+def utc_now() -> str:
+    """ISO-8601 UTC time with milliseconds, the format of every *_utc column."""
+    return datetime.now(UTC).isoformat(timespec="milliseconds")
+
+
+def _get(obj: Any, name: str, default: Any = None) -> Any:
+    if isinstance(obj, dict):
+        return obj.get(name, default)
+    return getattr(obj, name, default)
+
+
+def _pair(action: Any) -> tuple[float | None, float | None]:
+    if action is None:
+        return None, None
+    vals = [float(x) for x in list(action)[:2]]
+    return (vals + [None, None])[0], (vals + [None, None])[1]  # type: ignore[return-value]
+
+
+def _opt_float(x: Any) -> float | None:
+    return None if x is None else float(x)
+
+
+class StudyStore:
+    """All reads and writes of the study database go through here."""
+
+    def __init__(self, path: str | Path = DEFAULT_DB, flush_interval_s: float = STEP_FLUSH_INTERVAL_S) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.flush_interval_s = float(flush_interval_s)
+        self._lock = threading.RLock()
+        try:
+            self._conn = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None, timeout=10.0)
+            self._conn.row_factory = sqlite3.Row
+            self._conn.execute("PRAGMA journal_mode=WAL")
+            self._conn.execute("PRAGMA synchronous=FULL")
+            self._conn.execute("PRAGMA foreign_keys=ON")
+            self._migrate()
+        except sqlite3.DatabaseError as exc:
+            raise UserError(f"cannot open the study database {self.path}: {exc}") from None
+        self._steps: list[tuple[Any, ...]] = []
+        self._oldest: float | None = None
+        self.last_commit_mono: float = time.monotonic()
+        self.max_commit_lag_s: float = 0.0
+        """Largest age of a step at the moment it was committed (for the benchmark)."""
+        self.own_sessions: set[int] = set()
+        self._closed = False
+        self._stop = threading.Event()
+        self._flusher = threading.Thread(target=self._flush_loop, name="study-store-flusher", daemon=True)
+        self._flusher.start()
+
+    # -- lifecycle ----------------------------------------------------------------
+    def _migrate(self) -> None:
+        version = int(self._conn.execute("PRAGMA user_version").fetchone()[0])
+        if version > SCHEMA_VERSION:
+            raise UserError(
+                f"{self.path} has schema version {version}, newer than this app's {SCHEMA_VERSION}; update the app"
+            )
+        for v in range(version, SCHEMA_VERSION):
+            log.info("upgrading %s to schema version %d", self.path, v + 1)
+            # One script = one transaction together with the version bump.
+            self._conn.executescript(f"BEGIN;\n{MIGRATIONS[v]}\nPRAGMA user_version = {v + 1};\nCOMMIT;")
+
+    @property
+    def schema_version(self) -> int:
+        with self._lock:
+            return int(self._conn.execute("PRAGMA user_version").fetchone()[0])
+
+    def close(self) -> None:
+        """Flush pending steps and close. Safe to call twice."""
+        if self._closed:
+            return
+        self._stop.set()
+        self._flusher.join(timeout=5.0)
+        with self._lock:
+            self._flush_locked()
+            self._conn.close()
+            self._closed = True
+
+    def __enter__(self) -> StudyStore:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def integrity_check(self) -> str:
+        with self._lock:
+            return str(self._conn.execute("PRAGMA integrity_check").fetchone()[0])
+
+    # -- low-level helpers -------------------------------------------------------
+    def _write(self, sql: str, params: Sequence[Any] = ()) -> int:
+        """Execute one statement and commit it now (after any buffered steps)."""
+        with self._lock:
+            self._flush_locked()
+            cur = self._conn.execute(sql, params)
+            return int(cur.lastrowid or 0)
+
+    def query(self, sql: str, params: Sequence[Any] = ()) -> list[dict[str, Any]]:
+        """Rows of a read-only, parameterised query as dicts (for export and report)."""
+        with self._lock:
+            self._flush_locked()
+            return [dict(r) for r in self._conn.execute(sql, params).fetchall()]
+
+    def query_one(self, sql: str, params: Sequence[Any] = ()) -> dict[str, Any] | None:
+        rows = self.query(sql, params)
+        return rows[0] if rows else None
+
+    # -- participants ---------------------------------------------------------------
+    @staticmethod
+    def check_participant_id(participant_id: str, pattern: str = DEFAULT_ID_PATTERN) -> str:
+        if not isinstance(participant_id, str) or not re.fullmatch(pattern, participant_id):
+            raise UserError(
+                f"participant ID {participant_id!r} does not match {pattern}: use a pseudonymous code, never a name"
+            )
+        return participant_id
+
+    def add_participant(
+        self, participant_id: str, number: int, protocol_name: str, condition_order: Sequence[str],
+        pattern: str = DEFAULT_ID_PATTERN,
+    ) -> None:
+        self.check_participant_id(participant_id, pattern)
+        if self.query_one("SELECT 1 FROM withdrawals WHERE participant_id = ?", (participant_id,)):
+            raise UserError(f"participant {participant_id} withdrew; their ID cannot be reused")
+        try:
+            self._write(
+                "INSERT INTO participants (participant_id, number, protocol_name, condition_order, created_utc)"
+                " VALUES (?, ?, ?, ?, ?)",
+                (participant_id, int(number), protocol_name, json.dumps(list(condition_order)), utc_now()),
+            )
+        except sqlite3.IntegrityError:
+            if self.participant(participant_id):
+                raise UserError(f"participant {participant_id} already exists") from None
+            raise UserError(f"participant number {number} is already taken") from None
+
+    def participant(self, participant_id: str) -> dict[str, Any] | None:
+        row = self.query_one("SELECT * FROM participants WHERE participant_id = ?", (participant_id,))
+        if row:
+            row["condition_order"] = json.loads(row["condition_order"])
+        return row
+
+    def participants(self) -> list[dict[str, Any]]:
+        rows = self.query("SELECT * FROM participants ORDER BY number")
+        for r in rows:
+            r["condition_order"] = json.loads(r["condition_order"])
+        return rows
+
+    def next_participant_number(self) -> int:
+        """One above the highest number ever used (withdrawn numbers are not reused: orders stay balanced)."""
+        row = self.query_one("SELECT MAX(n) AS n FROM (SELECT MAX(number) AS n FROM participants"
+                             " UNION ALL SELECT MAX(number) FROM withdrawals)")
+        return int((row or {}).get("n") or 0) + 1
+
+    # -- sessions --------------------------------------------------------------------
+    def start_session(
+        self, participant_id: str, protocol_name: str, protocol_version: str, protocol_sha256: str,
+        protocol_text: str, app_version: str, operator: str = "",
+    ) -> int:
+        if not self.participant(participant_id):
+            raise UserError(f"unknown participant {participant_id}")
+        row = self.query_one("SELECT COALESCE(MAX(session_number), 0) AS n FROM sessions WHERE participant_id = ?",
+                             (participant_id,))
+        number = int(row["n"]) + 1 if row else 1
+        sid = self._write(
+            "INSERT INTO sessions (participant_id, session_number, protocol_name, protocol_version, protocol_sha256,"
+            " protocol_text, app_version, operator, started_utc, anchor_mono, pid)"
+            " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            (participant_id, number, protocol_name, protocol_version, protocol_sha256, protocol_text, app_version,
+             operator, utc_now(), time.monotonic(), os.getpid()),
+        )
+        self.own_sessions.add(sid)
+        return sid
+
+    def claim_session(self, session_id: int) -> None:
+        """Mark a session (e.g. one being resumed) as run by this process."""
+        self._write("UPDATE sessions SET pid = ?, status = 'running' WHERE session_id = ?", (os.getpid(), session_id))
+        self.own_sessions.add(session_id)
+
+    def set_session_state(self, session_id: int, state: str, status: str | None = None) -> None:
+        if status is None:
+            self._write("UPDATE sessions SET state = ? WHERE session_id = ?", (state, session_id))
+        else:
+            self._write("UPDATE sessions SET state = ?, status = ? WHERE session_id = ?", (state, status, session_id))
+
+    def end_session(self, session_id: int, status: str = "completed") -> None:
+        self._write("UPDATE sessions SET status = ?, ended_utc = ? WHERE session_id = ?",
+                    (status, utc_now(), session_id))
+        self.own_sessions.discard(session_id)
+
+    def session(self, session_id: int) -> dict[str, Any] | None:
+        return self.query_one("SELECT * FROM sessions WHERE session_id = ?", (session_id,))
+
+    def sessions(self, participant_id: str | None = None) -> list[dict[str, Any]]:
+        if participant_id is None:
+            return self.query("SELECT * FROM sessions ORDER BY session_id")
+        return self.query("SELECT * FROM sessions WHERE participant_id = ? ORDER BY session_id", (participant_id,))
+
+    def interrupted_sessions(self) -> list[dict[str, Any]]:
+        """Sessions left running or paused by a process that is gone (crash, kill, power cut)."""
+        rows = self.query("SELECT * FROM sessions WHERE status IN ('running', 'paused', 'interrupted')"
+                          " ORDER BY session_id")
+        return [r for r in rows if r["session_id"] not in self.own_sessions]
+
+    # -- consent --------------------------------------------------------------------
+    def record_consent(self, session_id: int, text_version: str, text_sha256: str, agreed: bool,
+                       choices: dict[str, bool] | None = None) -> int:
+        return self._write(
+            "INSERT INTO consent (session_id, text_version, text_sha256, agreed, choices, given_utc)"
+            " VALUES (?, ?, ?, ?, ?, ?)",
+            (session_id, text_version, text_sha256, int(bool(agreed)), json.dumps(choices or {}), utc_now()),
+        )
+
+    def consents(self, session_id: int) -> list[dict[str, Any]]:
+        rows = self.query("SELECT * FROM consent WHERE session_id = ? ORDER BY consent_id", (session_id,))
+        for r in rows:
+            r["choices"] = json.loads(r["choices"])
+        return rows
+
+    # -- blocks ----------------------------------------------------------------------
+    def start_block(
+        self, session_id: int, block_index: int, kind: str, condition: str, env_steps_budget: int,
+        attempt: int = 1, resumed_from_block: int | None = None, resumed_from_checkpoint: int | None = None,
+        start_env_step: int = 0,
+    ) -> int:
+        return self._write(
+            "INSERT INTO blocks (session_id, block_index, kind, condition, attempt, resumed_from_block,"
+            " resumed_from_checkpoint, start_env_step, env_steps_budget, started_utc, anchor_utc, anchor_mono)"
+            " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            (session_id, block_index, kind, condition, attempt, resumed_from_block, resumed_from_checkpoint,
+             start_env_step, int(env_steps_budget), utc_now(), time.time(), time.monotonic()),
+        )
+
+    def end_block(self, block_id: int, status: str = "completed", env_steps_done: int | None = None) -> None:
+        self._write("UPDATE blocks SET status = ?, env_steps_done = ?, ended_utc = ? WHERE block_id = ?",
+                    (status, env_steps_done, utc_now(), block_id))
+
+    def block(self, block_id: int) -> dict[str, Any] | None:
+        return self.query_one("SELECT * FROM blocks WHERE block_id = ?", (block_id,))
+
+    def blocks(self, session_id: int) -> list[dict[str, Any]]:
+        return self.query("SELECT * FROM blocks WHERE session_id = ? ORDER BY block_id", (session_id,))
+
+    # -- steps (buffered) ---------------------------------------------------------------
+    def add_step(self, block_id: int, rec: Any, t_mono: float | None = None) -> None:
+        """Buffer one control step (a StepRecord or a dict with its fields); committed within a second."""
+        now = time.monotonic()
+        agent = _pair(_get(rec, "agent_action"))
+        executed = _pair(_get(rec, "executed_action"))
+        row = (
+            block_id, int(_get(rec, "env_step")), int(_get(rec, "episode", 0)), _get(rec, "map_seed"),
+            now if t_mono is None else float(t_mono), str(_get(rec, "controller", "agent")),
+            agent[0], agent[1], executed[0], executed[1],
+            _opt_float(_get(rec, "gate_tendency")), _opt_float(_get(rec, "gate_q0")),
+            _opt_float(_get(rec, "gate_q1")),
+            float(_get(rec, "cost", 0.0)), float(_get(rec, "reward", 0.0)), int(bool(_get(rec, "success", False))),
+            _opt_float(_get(rec, "route_completion")), int(bool(_get(rec, "done", False))),
+        )
+        with self._lock:
+            self._steps.append(row)
+            if self._oldest is None:
+                self._oldest = now
+            elif now - self._oldest >= self.flush_interval_s:
+                self._flush_locked()
+
+    def flush(self) -> None:
+        """Commit buffered steps now (block end, pause, close)."""
+        with self._lock:
+            self._flush_locked()
+
+    @property
+    def pending_steps(self) -> int:
+        with self._lock:
+            return len(self._steps)
+
+    def _flush_locked(self) -> None:
+        if not self._steps:
+            return
+        rows, self._steps = self._steps, []
+        oldest, self._oldest = self._oldest, None
+        self._conn.execute("BEGIN")
+        try:
+            self._conn.executemany(_INSERT_STEP, rows)
+            self._conn.execute("COMMIT")
+        except BaseException:
+            self._conn.execute("ROLLBACK")
+            raise
+        self.last_commit_mono = time.monotonic()
+        if oldest is not None:
+            self.max_commit_lag_s = max(self.max_commit_lag_s, self.last_commit_mono - oldest)
+
+    def _flush_loop(self) -> None:
+        # Wakes a few times per interval; flushes only when the oldest buffered step is due.
+        while not self._stop.wait(self.flush_interval_s / 4):
+            with self._lock:
+                if self._closed:
+                    return
+                if self._oldest is not None and time.monotonic() - self._oldest >= self.flush_interval_s:
+                    try:
+                        self._flush_locked()
+                    except sqlite3.Error:
+                        log.exception("background flush of steps failed; will retry")
+
+    def steps(self, block_id: int) -> list[dict[str, Any]]:
+        return self.query("SELECT * FROM steps WHERE block_id = ? ORDER BY env_step", (block_id,))
+
+    # -- takeovers and episodes (committed at once) ----------------------------------------
+    def add_takeover_request(self, block_id: int, requested_step: int, tendency: float | None,
+                             t_mono: float | None = None) -> int:
+        return self._write(
+            "INSERT INTO takeovers (block_id, requested_step, tendency, alert_t_mono) VALUES (?, ?, ?, ?)",
+            (block_id, int(requested_step), _opt_float(tendency), time.monotonic() if t_mono is None else t_mono),
+        )
+
+    def finish_takeover(
+        self, takeover_id: int, segment_index: int, start_step: int, end_step: int, evaluation: int | None,
+        evaluation_rt_s: float | None, preference: float | None, preference_rt_s: float | None,
+    ) -> None:
+        self._write(
+            "UPDATE takeovers SET segment_index = ?, start_step = ?, end_step = ?, evaluation = ?,"
+            " evaluation_rt_s = ?, preference = ?, preference_rt_s = ?, finished_t_mono = ?, status = 'finished'"
+            " WHERE takeover_id = ?",
+            (segment_index, start_step, end_step, evaluation, _opt_float(evaluation_rt_s), _opt_float(preference),
+             _opt_float(preference_rt_s), time.monotonic(), takeover_id),
+        )
+
+    def takeovers(self, block_id: int) -> list[dict[str, Any]]:
+        return self.query("SELECT * FROM takeovers WHERE block_id = ? ORDER BY takeover_id", (block_id,))
+
+    def add_episode(self, block_id: int, ep: Any) -> None:
+        """Commit one finished episode (an EpisodeEnded event or a dict)."""
+        ret = next((v for v in (_get(ep, k) for k in ("return_", "ret", "episode_return", "return")) if v is not None),
+                   0.0)
+        self._write(
+            "INSERT OR REPLACE INTO episodes (block_id, episode, map_seed, return_, cost, success, route_completion,"
+            " length, ended_in_takeover, end_env_step, t_mono) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            (block_id, int(_get(ep, "episode")), _get(ep, "map_seed"), float(ret), float(_get(ep, "cost", 0.0)),
+             int(bool(_get(ep, "success", False))), _opt_float(_get(ep, "route_completion")),
+             int(_get(ep, "length", 0)), int(bool(_get(ep, "ended_in_takeover", False))), _get(ep, "env_step"),
+             time.monotonic()),
+        )
+
+    def episodes(self, block_id: int) -> list[dict[str, Any]]:
+        return self.query("SELECT * FROM episodes WHERE block_id = ? ORDER BY episode", (block_id,))
+
+    # -- questionnaires ------------------------------------------------------------------
+    def add_answers(self, session_id: int, block_id: int | None, condition: str | None,
+                    answers: Iterable[Answer]) -> list[int]:
+        """Commit a questionnaire page's answers together (one transaction)."""
+        ids: list[int] = []
+        now = utc_now()
+        with self._lock:
+            self._flush_locked()
+            self._conn.execute("BEGIN")
+            try:
+                for a in answers:
+                    cur = self._conn.execute(
+                        "INSERT INTO answers (session_id, block_id, condition, instrument_id, instrument_version,"
+                        " item_id, item_text, value, presented_position, anchor_low, anchor_high, response_time_s,"
+                        " answered_utc) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                        (session_id, block_id, condition, a.instrument_id, a.instrument_version, a.item_id,
+                         a.item_text, int(a.value), a.presented_position, a.anchor_low, a.anchor_high,
+                         a.response_time_s, now),
+                    )
+                    ids.append(int(cur.lastrowid or 0))
+                self._conn.execute("COMMIT")
+            except BaseException:
+                self._conn.execute("ROLLBACK")
+                raise
+        return ids
+
+    def answers(self, session_id: int | None = None) -> list[dict[str, Any]]:
+        if session_id is None:
+            return self.query("SELECT * FROM answers ORDER BY answer_id")
+        return self.query("SELECT * FROM answers WHERE session_id = ? ORDER BY answer_id", (session_id,))
+
+    # -- pauses, devices, notes, files -------------------------------------------------------
+    def start_pause(self, session_id: int, block_id: int | None, reason: str = "") -> int:
+        return self._write(
+            "INSERT INTO pauses (session_id, block_id, reason, started_utc, started_mono) VALUES (?, ?, ?, ?, ?)",
+            (session_id, block_id, reason, utc_now(), time.monotonic()),
+        )
+
+    def end_pause(self, pause_id: int) -> None:
+        self._write("UPDATE pauses SET ended_mono = ? WHERE pause_id = ?", (time.monotonic(), pause_id))
+
+    def pauses(self, session_id: int) -> list[dict[str, Any]]:
+        return self.query("SELECT * FROM pauses WHERE session_id = ? ORDER BY pause_id", (session_id,))
+
+    def add_device_event(self, session_id: int, device: str, kind: str, detail: dict[str, Any] | None = None,
+                         t_mono: float | None = None) -> None:
+        self._write(
+            "INSERT INTO device_events (session_id, t_mono, t_utc, device, kind, detail) VALUES (?, ?, ?, ?, ?, ?)",
+            (session_id, time.monotonic() if t_mono is None else t_mono, utc_now(), device, kind,
+             json.dumps(detail or {})),
+        )
+
+    def add_note(self, text: str, session_id: int | None = None, participant_id: str | None = None,
+                 author: str = "", kind: str = "note") -> int:
+        return self._write(
+            "INSERT INTO notes (participant_id, session_id, t_utc, author, kind, text) VALUES (?, ?, ?, ?, ?, ?)",
+            (participant_id, session_id, utc_now(), author, kind, str(text)),
+        )
+
+    def notes(self, session_id: int | None = None, participant_id: str | None = None) -> list[dict[str, Any]]:
+        return self.query(
+            "SELECT * FROM notes WHERE (? IS NULL OR session_id = ?) AND (? IS NULL OR participant_id = ?)"
+            " ORDER BY note_id", (session_id, session_id, participant_id, participant_id),
+        )
+
+    def register_file(self, participant_id: str, path: str | Path, kind: str = "") -> None:
+        """Record a file holding this participant's data, so withdrawal can remove it."""
+        self._write("INSERT INTO files (participant_id, path, kind) VALUES (?, ?, ?)",
+                    (participant_id, str(path), kind))
+
+    # -- training ----------------------------------------------------------------------
+    def add_training_progress(self, block_id: int, env_step: int, stats: dict[str, Any]) -> None:
+        self._write("INSERT INTO training_progress (block_id, env_step, t_mono, stats) VALUES (?, ?, ?, ?)",
+                    (block_id, int(env_step), time.monotonic(), json.dumps(stats, default=float)))
+
+    def add_checkpoint(self, block_id: int, env_step: int, path: str | Path, trained_on_sessions: Iterable[int],
+                       sha256: str | None = None) -> int:
+        with self._lock:
+            self._flush_locked()
+            self._conn.execute("BEGIN")
+            try:
+                cur = self._conn.execute(
+                    "INSERT INTO checkpoints (block_id, env_step, path, sha256, created_utc) VALUES (?, ?, ?, ?, ?)",
+                    (block_id, int(env_step), str(path), sha256, utc_now()),
+                )
+                cid = int(cur.lastrowid or 0)
+                self._conn.executemany("INSERT OR IGNORE INTO checkpoint_sessions VALUES (?, ?)",
+                                       [(cid, s) for s in set(trained_on_sessions)])
+                self._conn.execute("COMMIT")
+            except BaseException:
+                self._conn.execute("ROLLBACK")
+                raise
+        return cid
+
+    def last_checkpoint(self, block_ids: Iterable[int]) -> dict[str, Any] | None:
+        """The newest checkpoint over a chain of block attempts."""
+        ids = list(block_ids)
+        if not ids:
+            return None
+        marks = ", ".join("?" * len(ids))
+        return self.query_one(
+            f"SELECT * FROM checkpoints WHERE block_id IN ({marks}) ORDER BY env_step DESC, checkpoint_id DESC LIMIT 1",  # noqa: S608 - placeholders only
+            ids,
+        )
+
+    def checkpoints(self, block_id: int) -> list[dict[str, Any]]:
+        return self.query("SELECT * FROM checkpoints WHERE block_id = ? ORDER BY checkpoint_id", (block_id,))
+
+    def add_evaluation(self, block_id: int, summary: dict[str, Any], split: str = "test",
+                       checkpoint_id: int | None = None) -> int:
+        return self._write(
+            "INSERT INTO evaluations (block_id, checkpoint_id, split, episodes, return_mean, return_std, cost_mean,"
+            " cost_std, success_rate, route_completion_mean, details, created_utc)"
+            " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            (block_id, checkpoint_id, split, int(summary.get("episodes", 0)), summary.get("return_mean"),
+             summary.get("return_std"), summary.get("cost_mean"), summary.get("cost_std"),
+             summary.get("success_rate"), summary.get("route_completion_mean"),
+             json.dumps(summary, default=float), utc_now()),
+        )
+
+    # -- exports and withdrawal -----------------------------------------------------------
+    def record_export(self, out_path: str | Path, scope: str, participant_ids: Iterable[str], app_version: str) -> int:
+        with self._lock:
+            self._flush_locked()
+            self._conn.execute("BEGIN")
+            try:
+                cur = self._conn.execute(
+                    "INSERT INTO exports (created_utc, out_path, scope, app_version) VALUES (?, ?, ?, ?)",
+                    (utc_now(), str(out_path), scope, app_version),
+                )
+                eid = int(cur.lastrowid or 0)
+                self._conn.executemany("INSERT OR IGNORE INTO export_participants VALUES (?, ?)",
+                                       [(eid, p) for p in participant_ids])
+                self._conn.execute("COMMIT")
+            except BaseException:
+                self._conn.execute("ROLLBACK")
+                raise
+        return eid
+
+    def exports(self) -> list[dict[str, Any]]:
+        return self.query("SELECT * FROM exports ORDER BY export_id")
+
+    def withdraw(self, participant_id: str, reason: str = "") -> dict[str, Any]:
+        """Delete every row and file of a participant; leave a tombstone naming the exports that held them."""
+        if not self.participant(participant_id):
+            raise UserError(f"unknown participant {participant_id}")
+        with self._lock:
+            self._flush_locked()
+            files = [r["path"] for r in self.query(
+                "SELECT c.path FROM checkpoints c JOIN blocks b ON b.block_id = c.block_id"
+                " JOIN sessions s ON s.session_id = b.session_id WHERE s.participant_id = ?"
+                " UNION SELECT c.path FROM checkpoints c JOIN checkpoint_sessions cs ON cs.checkpoint_id = c.checkpoint_id"
+                " JOIN sessions s ON s.session_id = cs.session_id WHERE s.participant_id = ?"
+                " UNION SELECT path FROM files WHERE participant_id = ?",
+                (participant_id, participant_id, participant_id))]
+            exports = self.query(
+                "SELECT e.export_id, e.out_path, e.created_utc FROM exports e JOIN export_participants ep"
+                " ON ep.export_id = e.export_id WHERE ep.participant_id = ? ORDER BY e.export_id", (participant_id,))
+            number = self.participant(participant_id)["number"]  # type: ignore[index]
+            rows = 0
+            self._conn.execute("BEGIN")
+            try:
+                # Children first, explicitly, so the tombstone can say how many rows went (the
+                # ON DELETE CASCADE clauses are a safety net, not the mechanism).
+                for sql in _WITHDRAW_SQL:
+                    rows += self._conn.execute(sql, {"pid": participant_id}).rowcount
+                self._conn.execute(
+                    "INSERT INTO withdrawals (participant_id, number, withdrawn_utc, reason, exports, rows_deleted)"
+                    " VALUES (?, ?, ?, ?, ?, ?)",
+                    (participant_id, number, utc_now(), reason, json.dumps(exports), rows))
+                self._conn.execute("COMMIT")
+            except BaseException:
+                self._conn.execute("ROLLBACK")
+                raise
+            removed = []
+            for f in files:
+                p = Path(f)
+                try:
+                    if p.is_file():
+                        p.unlink()
+                        removed.append(f)
+                except OSError as exc:
+                    log.warning("could not delete %s of withdrawn %s: %s", f, participant_id, exc)
+            self._conn.execute("UPDATE withdrawals SET files_deleted = ? WHERE participant_id = ?",
+                               (json.dumps(removed), participant_id))
+        tomb = self.tombstone(participant_id)
+        assert tomb is not None
+        return tomb
+
+    def tombstone(self, participant_id: str) -> dict[str, Any] | None:
+        row = self.query_one("SELECT * FROM withdrawals WHERE participant_id = ?", (participant_id,))
+        if row:
+            row["exports"] = json.loads(row["exports"])
+            row["files_deleted"] = json.loads(row["files_deleted"])
+        return row
+
+    def tombstones(self) -> list[dict[str, Any]]:
+        rows = self.query("SELECT * FROM withdrawals ORDER BY withdrawn_utc")
+        for r in rows:
+            r["exports"] = json.loads(r["exports"])
+            r["files_deleted"] = json.loads(r["files_deleted"])
+        return rows
