@@ -188,6 +188,28 @@ class AGSAConfig:
     baselines: BaselineConfig = field(default_factory=BaselineConfig)
 
 
+@dataclass(frozen=True)
+class RunConfig:
+    """The headless runner (agsa/runner.py, `main.py simulate` and `demo`): schedule and bookkeeping."""
+
+    eval_every: int = 5000
+    """Evaluate the learner alone on the test maps every this many env steps (at the next episode end)."""
+    eval_episodes: int = 5
+    """Test episodes per intermediate evaluation."""
+    final_eval_episodes: int = 20
+    """Test episodes of the final evaluation (the metrics.json 'test' block)."""
+    participant_episodes: int = 20
+    """Test episodes of the simulated participant driving alone ('participant_alone')."""
+    publish_every: int = 1
+    """Env steps between weight copies from the trainer to the acting side."""
+    checkpoint_every: int = 0
+    """Env steps between checkpoints (at the next episode boundary); 0 = only at the end."""
+    demo_env_steps: int = 1500
+    """Length of `main.py demo`."""
+    demo_eval_episodes: int = 3
+    """Test episodes of each evaluation in `main.py demo`."""
+
+
 def with_overrides(cfg: Any, overrides: dict[str, Any], path: str = "") -> Any:
     """Return a copy of a (nested) frozen dataclass with fields replaced from a dict.
 
