@@ -30,11 +30,18 @@ PLOT_WINDOW = 5000
 """Points kept per live series (older ones are dropped from the plot, not from the database)."""
 
 
-def _stats_dict(stats: Any) -> dict[str, float]:
+def _stats_dict(stats: Any, prefix: str = "") -> dict[str, float]:
+    """Flatten TrainStats-like objects (nested dicts of losses) into {"gate.q_loss": 0.1, ...}."""
     if stats is None:
         return {}
     raw = asdict(stats) if is_dataclass(stats) else dict(getattr(stats, "__dict__", {}) or stats)
-    return {k: float(v) for k, v in raw.items() if isinstance(v, (int, float)) and not isinstance(v, bool)}
+    out: dict[str, float] = {}
+    for k, v in raw.items():
+        if isinstance(v, dict):
+            out.update(_stats_dict(v, f"{prefix}{k}."))
+        elif isinstance(v, (int, float)) and not isinstance(v, bool):
+            out[f"{prefix}{k}"] = float(v)
+    return out
 
 
 class Dashboard(QWidget):
@@ -147,7 +154,7 @@ class Dashboard(QWidget):
 
     def on_train_stats(self, stats: Any) -> None:
         d = _stats_dict(stats)
-        self.updates = int(d.pop("updates", self.updates + 1)) if "updates" in d else self.updates + 1
+        self.updates += int(d.pop("updates", 1))
         for k, v in d.items():
             self.losses.setdefault(k, []).append(v)
         self.training_label.setText("Training: running")

@@ -76,7 +76,8 @@ class DrivingController(QObject):
 
     def __init__(self, loop: Any, env: Any, device: InputDevice, participant: ScreenParticipant,
                  block: BlockSpec, settings: UiSettings | None = None, training: Any = None,
-                 updates_per_step: float = 1.0, parent: QObject | None = None) -> None:
+                 updates_per_step: float = 1.0, button_sources: list[Any] | None = None,
+                 parent: QObject | None = None) -> None:
         super().__init__(parent)
         self.loop = loop
         self.env = env
@@ -105,7 +106,11 @@ class DrivingController(QObject):
         self.count_timer = QTimer(self)
         self.count_timer.setInterval(self.settings.countdown_tick_ms)
         self.count_timer.timeout.connect(self._count)
-        device.sig_button.connect(self.on_button)
+        self.button_sources = [device, *(b for b in (button_sources or []) if b is not device)]
+        """Devices whose button presses steer the flow (the driving device and the keyboard)."""
+        for src in self.button_sources:
+            src.sig_button.connect(self.on_button)
+        self._segment_steps = 0
 
     # -- lifecycle --------------------------------------------------------------------------
     def start(self) -> None:
@@ -116,10 +121,11 @@ class DrivingController(QObject):
     def stop(self) -> None:
         self.timer.stop()
         self.count_timer.stop()
-        try:
-            self.device.sig_button.disconnect(self.on_button)
-        except (TypeError, ValueError, RuntimeError):
-            pass
+        for src in self.button_sources:
+            try:
+                src.sig_button.disconnect(self.on_button)
+            except (TypeError, ValueError, RuntimeError):
+                pass
 
     def _enter(self, phase: str, **info: Any) -> None:
         self.phase = phase
@@ -146,6 +152,8 @@ class DrivingController(QObject):
             self.sig_error.emit(f"{type(exc).__name__}: {exc}")
             return
         self.sim_steps += 1
+        if state == "HUMAN":
+            self._segment_steps += 1
         if self.training is not None:
             self.training.add_budget(self.updates_per_step)
         self.sig_events.emit(list(events))
@@ -164,9 +172,12 @@ class DrivingController(QObject):
             self.timer.stop()
             self._alert_t0 = time.monotonic()
             self._eval_at_alert = None
+            self._segment_steps = 0
             self.sig_alert.emit()
             self._enter("alert", ask_evaluation=self.block.evaluation_at_alert)
         elif state == "HUMAN":
+            if self.phase not in ("human",):
+                self._segment_steps = 0 if self.block.human_gated else self._segment_steps
             self._enter("human", steps_left=self._steps_left())
         elif state == "ASK_EVALUATION":
             self.timer.stop()
@@ -181,8 +192,10 @@ class DrivingController(QObject):
             self._enter("agent")
 
     def _steps_left(self) -> int | None:
-        left = getattr(self.loop, "human_steps_left", None)
-        return int(left() if callable(left) else left) if left is not None else None
+        """Agent-gated: control steps the participant still drives in this takeover."""
+        if self.block.human_gated:
+            return None
+        return max(0, int(getattr(self.loop, "T", 0)) - self._segment_steps)
 
     # -- the takeover --------------------------------------------------------------------------
     def acknowledge_takeover(self) -> bool:

@@ -21,6 +21,9 @@ from app.core.devices.base import Button, InputSample
 class ScreenParticipant:
     """Participant protocol backed by the latest polled InputSample."""
 
+    interactive = True
+    """Tells the loop to wait for on-screen answers instead of calling evaluate()/prefer()."""
+
     def __init__(self, name: str = "screen", takeover_threshold: float = 0.1) -> None:
         self.name = name
         self.takeover_threshold = takeover_threshold

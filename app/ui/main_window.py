@@ -1,0 +1,253 @@
+"""The study application's window: start screen, the participant's screens, the dashboard.
+
+The window only shows screens and wires signals; the session's sequence is ``SessionFlow``
+and every record goes through the study core. F11 toggles full screen, Ctrl+D the operator
+dashboard, Ctrl+Q (or closing the window) quits after a confirmation and leaves a running
+session resumable. Closing always stops the training thread before the window goes.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from PySide6.QtCore import Qt, Signal
+from PySide6.QtGui import QCloseEvent, QKeySequence, QShortcut
+from PySide6.QtWidgets import QLabel, QMainWindow, QMessageBox, QStackedWidget, QVBoxLayout, QWidget
+
+from agsa.errors import UserError
+from app.core.devices.keyboard import KeyboardDevice
+from app.ui.backend import SessionBackend
+from app.ui.dashboard import Dashboard
+from app.ui.driving_controller import DrivingController
+from app.ui.driving_screen import DrivingScreen
+from app.ui.keys import key_label
+from app.ui.session_flow import SessionFlow
+from app.ui.settings import UiSettings
+from app.ui.start_screen import NewSessionRequest, StartScreen
+
+log = logging.getLogger("app.ui.window")
+
+
+class MainWindow(QMainWindow):
+    """One window; screens are swapped in a stack."""
+
+    sig_flow_started = Signal(object)
+    """(SessionFlow): a session began (the simulated participant attaches here)."""
+
+    def __init__(self, store: Any, protocol_paths: list[Path] | None = None, settings: UiSettings | None = None,
+                 train: bool = True, overrides: dict[str, Any] | None = None, keyboard: KeyboardDevice | None = None,
+                 device: Any = None, confirm: Callable[[str, str], bool] | None = None, seed: int = 0) -> None:
+        super().__init__()
+        self.setWindowTitle("AGSA Study")
+        self.resize(1400, 900)
+        self.store = store
+        self.settings = settings or UiSettings()
+        self.train = train
+        self.overrides = overrides or {}
+        self.seed = seed
+        self.confirm = confirm or self._confirm_dialog
+        self.keyboard = keyboard or KeyboardDevice()
+        self.keyboard.start()
+        self.device = device or self.keyboard
+        self.flow: SessionFlow | None = None
+        self._env: Any = None
+        self.dashboard = Dashboard(self.settings.dashboard_refresh_ms)
+        self.dashboard.sig_pause_clicked.connect(self._operator_pause)
+        self.dashboard.sig_stop_clicked.connect(self.request_quit)
+        from app.ui.sound import AlertSound
+
+        self.sound = AlertSound()
+        central = QWidget()
+        lay = QVBoxLayout(central)
+        lay.setContentsMargins(0, 0, 0, 0)
+        self.operator_banner = QLabel("")
+        self.operator_banner.setObjectName("banner")
+        self.operator_banner.setVisible(False)
+        self.operator_banner.setWordWrap(True)
+        lay.addWidget(self.operator_banner)
+        self.stack = QStackedWidget()
+        lay.addWidget(self.stack)
+        self.setCentralWidget(central)
+        self.start_screen = StartScreen(store, protocol_paths, confirm=self.confirm)
+        self.start_screen.sig_start.connect(self.start_session)
+        self.start_screen.sig_resume.connect(self.resume_session)
+        self.start_screen.sig_export.connect(self.export)
+        self.start_screen.sig_report.connect(self.report)
+        self.stack.addWidget(self.start_screen)
+        self.driving = DrivingScreen(self.keyboard)
+        self.stack.addWidget(self.driving)
+        self._flow_widget: QWidget | None = None
+        self.screen_name = "start"
+        QShortcut(QKeySequence(Qt.Key_F11), self, activated=self.toggle_full_screen)
+        QShortcut(QKeySequence("Ctrl+D"), self, activated=self.toggle_dashboard)
+        QShortcut(QKeySequence("Ctrl+Q"), self, activated=self.request_quit)
+
+    # -- helpers --------------------------------------------------------------------------------
+    def key_of(self, control: str) -> str:
+        keys = self.keyboard.cfg.keys.get(control, ())
+        return " / ".join(key_label(k) for k in keys[:2]) or control
+
+    def env_for(self, protocol: Any) -> Any:
+        """The one simulator of this process, rebuilt only when the protocol's maps differ."""
+        cfg = protocol.env_config()
+        if self._env is not None and self._env.cfg != cfg:
+            self._env.close()
+            self._env = None
+        if self._env is None:
+            from agsa.sim.env import DrivingEnv
+
+            self._env = DrivingEnv(cfg, split="train", seed=self.seed)
+        return self._env
+
+    def toggle_full_screen(self) -> None:
+        self.showNormal() if self.isFullScreen() else self.showFullScreen()
+
+    def toggle_dashboard(self) -> None:
+        self.dashboard.setVisible(not self.dashboard.isVisible())
+
+    def _confirm_dialog(self, title: str, text: str) -> bool:
+        return QMessageBox.question(self, title, text, QMessageBox.Yes | QMessageBox.No,
+                                    QMessageBox.No) == QMessageBox.Yes
+
+    def show_screen(self, name: str, widget: Any) -> None:
+        self.screen_name = name
+        if isinstance(widget, DrivingController):
+            self.driving.attach(widget)
+            target: QWidget = self.driving
+        else:
+            target = widget
+            if self._flow_widget is not None:
+                self.stack.removeWidget(self._flow_widget)
+                self._flow_widget.deleteLater()
+            self._flow_widget = widget
+            self.stack.addWidget(widget)
+        self.stack.setCurrentWidget(target)
+        target.setFocus(Qt.OtherFocusReason)
+
+    # -- sessions -------------------------------------------------------------------------------
+    def start_session(self, req: NewSessionRequest) -> None:
+        backend = SessionBackend(self.store, req.protocol, req.participant_id, req.operator, seed=self.seed,
+                                 env_factory=self.env_for)
+        backend.add_note(req.notes)
+        self._run(backend)
+
+    def resume_session(self, session_id: int) -> None:
+        row = self.store.session(session_id)
+        proto = next((p for p in self.start_screen.protocols if row and p.sha256 == row["protocol_sha256"]), None)
+        if row is None or proto is None:
+            self.start_screen.error.setText(
+                f"Session {session_id} used a protocol file that is no longer in study_protocols/ "
+                "(its exact text is stored in the database)."
+            )
+            return
+        backend = SessionBackend(self.store, proto, row["participant_id"], row.get("operator") or "",
+                                 seed=self.seed, session_id=session_id, env_factory=self.env_for)
+        self._run(backend)
+
+    def _run(self, backend: SessionBackend) -> None:
+        self.flow = SessionFlow(backend, self, self.device, self.keyboard, self.settings, self.train, self.overrides)
+        self.flow.sig_screen.connect(self.show_screen)
+        self.flow.sig_finished.connect(self._on_flow_finished)
+        self.flow.sig_training_error.connect(self.show_training_error)
+        self.flow.sig_controller.connect(self._wire_controller)
+        self.dashboard.reset(f"{backend.participant_id} · session {backend.session_id} · {backend.protocol.name}")
+        self.sig_flow_started.emit(self.flow)
+        self.flow.start()
+
+    def _wire_controller(self, c: DrivingController) -> None:
+        c.sig_events.connect(self.dashboard.on_events)
+        c.sig_alert.connect(self.sound.play)
+        c.sig_pause.connect(lambda paused, _by, _t: self.dashboard.set_paused(paused))
+        if c.training is not None:
+            c.training.sig_progress.connect(self.dashboard.on_train_stats)
+            self.dashboard.set_training("running")
+        else:
+            self.dashboard.set_training("off (practice)" if c.block.practice else "off")
+
+    def _operator_pause(self) -> None:
+        c = self.flow.controller if self.flow else None
+        if c is None:
+            return
+        c.resume("operator") if c.paused else c.pause("operator")
+
+    def show_training_error(self, message: str) -> None:
+        self.dashboard.show_error(message)
+        first = message.strip().splitlines()[0] if message.strip() else "unknown error"
+        self.operator_banner.setText(f"Operator: background training failed ({first}). Driving continues "
+                                     "without learning; see the dashboard and the log.")
+        self.operator_banner.setVisible(True)
+
+    def _on_flow_finished(self, status: str) -> None:
+        log.info("session finished: %s", status)
+        if self.flow is not None:
+            # Interrupted sessions of this process must be listed for resuming too.
+            self.store.own_sessions.discard(self.flow.backend.session_id)
+        self.flow = None
+        self.driving.detach()
+        self.start_screen.refresh()
+        self.stack.setCurrentWidget(self.start_screen)
+        self.screen_name = "start"
+
+    # -- export / report ------------------------------------------------------------------------
+    def _run_command(self, module: str, argv: list[str]) -> str:
+        import argparse
+        import importlib
+
+        try:
+            mod = importlib.import_module(module)
+        except ModuleNotFoundError:
+            return f"{module} is not available in this build"
+        p = argparse.ArgumentParser()
+        mod.add_arguments(p)
+        try:
+            args = p.parse_args(argv)
+            rc = mod.run(args)
+        except (UserError, SystemExit) as exc:
+            return f"failed: {exc}"
+        return "done" if not rc else f"failed (exit {rc})"
+
+    def export(self) -> None:
+        db = str(getattr(self.store, "path", ""))
+        self.start_screen.status.setText("Export: " + self._run_command("app.core.commands.export", ["--db", db]))
+
+    def report(self) -> None:
+        db = str(getattr(self.store, "path", ""))
+        self.start_screen.status.setText("Report: " + self._run_command("app.core.commands.report", ["--db", db]))
+
+    # -- quitting -------------------------------------------------------------------------------
+    def request_quit(self) -> None:
+        self.close()
+
+    def closeEvent(self, event: QCloseEvent) -> None:  # noqa: N802 (Qt API)
+        flow = self.flow
+        if flow is not None and not flow.done:
+            c = flow.controller
+            if c is not None:
+                c.pause("operator")
+            if not self.confirm("Quit the session?",
+                                "The session will stop here and can be resumed later from the start screen "
+                                "(the current block restarts). Quit?"):
+                if c is not None:
+                    c.resume("operator")
+                event.ignore()
+                return
+            flow.finish("interrupted")
+        self.shutdown()
+        event.accept()
+
+    def shutdown(self) -> None:
+        """Stop every timer and thread this window started; safe to call twice."""
+        if self.flow is not None:
+            self.flow.stop_block()
+            self.flow.backend.close()
+            self.flow = None
+        self.dashboard.timer.stop()
+        self.dashboard.close()
+        self.sound.close()
+        self.keyboard.stop()
+        if self._env is not None:
+            self._env.close()
+            self._env = None

@@ -1,0 +1,259 @@
+"""The participant's path through a session, one screen at a time.
+
+consent -> instructions -> [practice] -> for each condition: block intro -> driving ->
+questionnaires -> [after-session questionnaires] -> closing. Each step shows a screen and
+waits for that screen's signal; everything recorded goes through ``SessionBackend``. A
+declined consent ends the session at once (only the refusal is stored). Resuming skips
+consent if it was given, and blocks and questionnaires already completed.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from typing import Any
+
+from PySide6.QtCore import QObject, Signal
+
+from app.core.questionnaires import Instrument
+from app.ui.backend import BlockPlan, SessionBackend
+from app.ui.driving_controller import BlockSpec, DrivingController
+from app.ui.participant import ScreenParticipant
+from app.ui.settings import UiSettings
+from app.ui.training_worker import TrainingThread, TrainingWorker
+from app.ui.widgets.questionnaire import ItemSpec, QuestionnairePage
+from app.ui.widgets.text_screen import Action, TextScreen
+
+log = logging.getLogger("app.ui.flow")
+
+TRAIN_LOG_EVERY = 50
+"""Store one training-progress row per this many reported chunks (the dashboard gets them all)."""
+
+
+class SessionFlow(QObject):
+    """Runs one session through the window's screens."""
+
+    sig_screen = Signal(str, object)
+    """(name, widget): a new screen should be shown ('consent', 'driving', 'questionnaire', ...)."""
+    sig_finished = Signal(str)
+    """(status): 'completed' | 'declined' | 'interrupted'."""
+    sig_training_error = Signal(str)
+    """(message): background training failed; the operator must see it."""
+    sig_controller = Signal(object)
+    """(DrivingController): a block started (the window wires the dashboard and pause)."""
+
+    def __init__(self, backend: SessionBackend, window: Any, device: Any, keyboard: Any,
+                 settings: UiSettings | None = None, train: bool = True,
+                 overrides: dict[str, Any] | None = None) -> None:
+        super().__init__()
+        self.backend = backend
+        self.window = window
+        self.device = device
+        self.keyboard = keyboard
+        self.settings = settings or UiSettings()
+        self.train = train
+        self.overrides = overrides or {}
+        """Launch options: 'block_steps', 'practice_steps', 'control_hz' (demos and tests)."""
+        self.participant = ScreenParticipant()
+        self.controller: DrivingController | None = None
+        self.training: TrainingThread | None = None
+        self.steps: list[Callable[[], None]] = []
+        self.current_block: BlockPlan | None = None
+        self.done = False
+        self._train_reports = 0
+
+    # -- sequencing -----------------------------------------------------------------------------
+    def start(self) -> None:
+        b = self.backend
+        proto = b.protocol
+        if not (b.resumed and b.has_consent()):
+            self.steps.append(self.show_consent)
+        self.steps.append(self.show_instructions)
+        for plan in b.remaining():
+            plan = self._override(plan)
+            self.steps.append(lambda p=plan: self.show_block_intro(p))
+            self.steps.append(lambda p=plan: self.drive(p))
+            if plan.kind == "condition":
+                for inst in proto.after_block_instruments():
+                    self.steps.append(lambda i=inst, p=plan: self.ask(i, p))
+        for inst in proto.after_session_instruments():
+            self.steps.append(lambda i=inst: self.ask(i, None))
+        self.steps.append(self.show_closing)
+        self.next()
+
+    def _override(self, plan: BlockPlan) -> BlockPlan:
+        key = "practice_steps" if plan.kind == "practice" else "block_steps"
+        n = self.overrides.get(key)
+        return plan if n is None else BlockPlan(plan.index, plan.kind, plan.condition, int(n), plan.label)
+
+    def next(self) -> None:
+        if self.done:
+            return
+        if not self.steps:
+            self.finish("completed")
+            return
+        self.steps.pop(0)()
+
+    def finish(self, status: str) -> None:
+        if self.done:
+            return
+        self.done = True
+        self.stop_block()
+        if status == "interrupted":
+            self.backend.interrupt()
+        elif status == "completed":
+            self.backend.finish("completed")
+        self.sig_finished.emit(status)
+
+    # -- screens --------------------------------------------------------------------------------
+    def show_consent(self) -> None:
+        text = self.backend.consent_text or "(The protocol's consent text is missing.)"
+        screen = TextScreen("Consent", text, [
+            Action("I do not agree", "decline", "D",
+                   confirm="You chose not to take part; the session will end and nothing else is recorded."),
+            Action("I agree", "agree", "A", primary=True),
+        ], subtitle="Please read the text below. Ask the experimenter if anything is unclear.")
+        screen.sig_chosen.connect(self._on_consent)
+        self.sig_screen.emit("consent", screen)
+
+    def _on_consent(self, value: str) -> None:
+        agreed = value == "agree"
+        self.backend.record_consent(agreed)
+        if agreed:
+            self.next()
+            return
+        self.done = True
+        screen = TextScreen("Thank you", "You chose not to take part. Nothing else has been recorded.\n\n"
+                            "Please tell the experimenter.", [Action("Close", "close", "C", primary=True)])
+        screen.sig_chosen.connect(lambda _v: self.sig_finished.emit("declined"))
+        self.sig_screen.emit("declined", screen)
+
+    def show_instructions(self) -> None:
+        text = self.backend.protocol.read_text("instructions") or "Drive safely and answer the questions."
+        screen = TextScreen("Instructions", text, [Action("Continue", "next", "C", primary=True)])
+        screen.sig_chosen.connect(lambda _v: self.next())
+        self.sig_screen.emit("instructions", screen)
+
+    def show_block_intro(self, plan: BlockPlan) -> None:
+        gated = self._human_gated(plan)
+        kb = self.window.key_of
+        if plan.kind == "practice":
+            body = ("This is a **practice** round to get used to the controls. It is not part of the study "
+                    "data and the agent does not learn from it.\n\n")
+        else:
+            body = "A new round starts with a new driving agent.\n\n"
+        if gated:
+            body += (f"In this round **you decide** when to take over: hold **{kb('take_over')}** or just "
+                     "steer. Let go to hand control back to the agent.\n\n")
+        else:
+            body += (f"The agent drives. When it asks for help, the scene freezes with a red banner and a sound: "
+                     f"press **{kb('take_over')}** and drive for a few seconds. Then answer two short questions "
+                     f"with the keys shown on screen and confirm with **{kb('confirm')}**.\n\n")
+        body += (f"Drive with **{kb('throttle')}** (accelerate), **{kb('brake')}** (brake), "
+                 f"**{kb('steer_left')}** / **{kb('steer_right')}** (steer). Press **{kb('pause')}** to pause at "
+                 "any time.")
+        screen = TextScreen(plan.label, body, [Action("Start driving", "start", "S", primary=True)])
+        screen.sig_chosen.connect(lambda _v: self.next())
+        self.sig_screen.emit("block_intro", screen)
+
+    def _human_gated(self, plan: BlockPlan) -> bool:
+        from agsa.conditions import get_condition
+
+        return get_condition(self.backend.protocol.condition(plan.condition).method_name).human_gated
+
+    def ask(self, inst: Instrument, plan: BlockPlan | None) -> None:
+        if self.backend.resumed and self.backend.questionnaire_done(inst.id, plan):
+            self.next()
+            return
+        import numpy as np
+
+        items = inst.presented_order(np.random.default_rng([self.backend.seed, plan.index if plan else 99]))
+        title = inst.title + (f" — {plan.label}" if plan else "")
+        page = QuestionnairePage(title, [ItemSpec.from_any(i) for i in items], inst.instructions)
+        page.sig_submitted.connect(lambda answers, meta: self._on_answers(inst, plan, answers, meta))
+        self.sig_screen.emit("questionnaire", page)
+        page.start()
+
+    def _on_answers(self, inst: Instrument, plan: BlockPlan | None, answers: dict, meta: dict) -> None:
+        self.backend.record_questionnaire(inst, answers, meta, plan)
+        self.next()
+
+    def show_closing(self) -> None:
+        text = self.backend.protocol.read_text("debriefing") or ""
+        body = "Thank you for taking part. The session is complete.\n\n" + text
+        self.backend.finish("completed")
+        self.done = True
+        screen = TextScreen("Thank you!", body, [Action("Finish", "finish", "F", primary=True)])
+        screen.sig_chosen.connect(lambda _v: self.sig_finished.emit("completed"))
+        self.sig_screen.emit("closing", screen)
+
+    # -- driving --------------------------------------------------------------------------------
+    def drive(self, plan: BlockPlan) -> None:
+        self.current_block = plan
+        rt = self.backend.start_block(plan, self.participant)
+        proto = self.backend.protocol
+        env_s, blk = proto.model.environment, proto.model.blocks
+        spec = BlockSpec(
+            label=plan.label, env_steps=plan.env_steps,
+            control_hz=float(self.overrides.get("control_hz") or env_s.control_hz * env_s.speedup),
+            human_gated=rt.human_gated, freeze_during_prompts=blk.freeze_during_prompts,
+            evaluation_at_alert=blk.evaluation_timing == "at-alert", practice=plan.kind == "practice",
+        )
+        worker = None
+        if rt.train and self.train:
+            worker = TrainingWorker(rt.trainer)
+            self.training = TrainingThread(worker)
+            worker.sig_weights.connect(rt.loop.load_weights)
+            worker.sig_progress.connect(self._on_train_stats)
+            worker.sig_error.connect(self._on_train_error)
+        c = DrivingController(rt.loop, self.backend.ensure_env(), self.device, self.participant, spec,
+                              self.settings, training=worker, updates_per_step=rt.updates_per_step,
+                              button_sources=[self.keyboard])
+        self.controller = c
+        c.sig_events.connect(self.backend.record_events)
+        c.sig_pause.connect(self._on_pause)
+        c.sig_block_finished.connect(self._on_block_finished)
+        c.sig_error.connect(self._on_train_error)
+        self.sig_controller.emit(c)
+        self.sig_screen.emit("driving", c)
+        if self.training is not None:
+            self.training.start()
+        c.start()
+
+    def _on_pause(self, paused: bool, by: str, _t: float) -> None:
+        if paused:
+            self.backend.start_pause(by)
+            if self.training is not None:
+                self.training.worker.pause()
+        else:
+            self.backend.end_pause()
+            if self.training is not None:
+                self.training.worker.resume()
+
+    def _on_train_stats(self, stats: Any) -> None:
+        self._train_reports += 1
+        if self._train_reports % TRAIN_LOG_EVERY == 1 and self.controller is not None:
+            self.backend.record_training(self.controller.sim_steps, stats)
+
+    def _on_train_error(self, message: str) -> None:
+        log.error("training error shown to the operator: %s", message.splitlines()[0] if message else "")
+        self.backend.add_note(f"training error: {message.splitlines()[0] if message else ''}")
+        self.sig_training_error.emit(message)
+
+    def _on_block_finished(self) -> None:
+        steps = self.controller.sim_steps if self.controller else None
+        self.stop_block()
+        self.backend.end_block("completed", steps)
+        self.next()
+
+    def stop_block(self) -> None:
+        """Stop the timer and join the training thread (quitting, errors, block end)."""
+        if self.controller is not None:
+            self.controller.stop()
+        if self.training is not None:
+            self.training.stop()
+            self.training = None
+        if self.backend.block is not None and self.done:
+            steps = self.controller.sim_steps if self.controller else None
+            self.backend.end_block("interrupted", steps)
+        self.controller = None
