@@ -22,6 +22,7 @@ from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from enum import StrEnum
+from typing import Any
 
 from psygnal import Signal
 
@@ -110,6 +111,9 @@ class InputDevice(ABC):
     ("unplugged", "stale", "stopped", "error: ...")."""
     sig_button = Signal(str, float)
     """Emitted on each button press edge. Args: button name (BUTTON_NAMES), t_mono of the press."""
+    sig_warning = Signal(str, str, str)
+    """Emitted once per problem the operator should see (e.g. a pedal not at rest). Args:
+    device_id, code (e.g. "pedal_not_at_rest"), message."""
 
     kind: str = "device"
 
@@ -153,6 +157,10 @@ class InputDevice(ABC):
 
         A device that is not connected returns a neutral sample stamped now.
         """
+
+    def describe(self) -> dict[str, Any]:
+        """Extra facts for the 'connected' device event (profile, calibration file ...)."""
+        return {}
 
     def latest(self) -> InputSample:
         """The most recent sample returned by poll(), without reading the device."""
