@@ -35,6 +35,7 @@ class Recorder:
         self.step_offset = int(step_offset)
         """Added to env_step (a resumed attempt whose fresh loop counts from 0 continues the checkpoint's count)."""
         self._open_takeover: int | None = None
+        self._last_step: int | None = None
         self.counts: dict[str, int] = {}
         self._loop: Any = None
 
@@ -68,7 +69,7 @@ class Recorder:
         row = {k: getattr(ev, k, None) for k in (
             "episode", "map_seed", "controller", "agent_action", "executed_action", "gate_tendency", "gate_q0",
             "gate_q1", "cost", "reward", "success", "route_completion", "done")}
-        row["env_step"] = self._step(ev)
+        row["env_step"] = self._last_step = self._step(ev)
         self.store.add_step(self.block_id, row)
 
     def _on_TakeoverRequested(self, ev: Any) -> None:  # noqa: N802
@@ -95,11 +96,18 @@ class Recorder:
         self._open_takeover = None
 
     def _on_EpisodeEnded(self, ev: Any) -> None:  # noqa: N802
-        row = {k: getattr(ev, k, None) for k in (
-            "episode", "map_seed", "return_", "ret", "episode_return", "cost", "success", "route_completion",
-            "length", "ended_in_takeover", "env_step")}
-        if getattr(ev, "env_step", None) is not None:
-            row["env_step"] = self._step(ev)
+        f = self._first
+        row = {
+            "episode": ev.episode,
+            "map_seed": getattr(ev, "map_seed", None),
+            "return_": f(ev, "episodic_return", "return_", "ret", "episode_return"),
+            "cost": f(ev, "episodic_cost", "cost"),
+            "success": getattr(ev, "success", False),
+            "route_completion": getattr(ev, "route_completion", None),
+            "length": getattr(ev, "length", 0),
+            "ended_in_takeover": getattr(ev, "ended_in_takeover", False),
+            "env_step": self._last_step,
+        }
         self.store.add_episode(self.block_id, row)
 
     @staticmethod

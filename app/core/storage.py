@@ -60,10 +60,11 @@ _INSERT_STEP = f"INSERT OR REPLACE INTO steps ({', '.join(_STEP_COLS)}) VALUES (
 
 _SESSIONS = "SELECT session_id FROM sessions WHERE participant_id = :pid"
 _BLOCKS = f"SELECT block_id FROM blocks WHERE session_id IN ({_SESSIONS})"  # noqa: S608 - constant
+_CKPTS = (  # a checkpoint trained on this participant's data holds it too, even if another session made it
+    f"SELECT checkpoint_id FROM checkpoints WHERE block_id IN ({_BLOCKS}) UNION"  # noqa: S608 - constant
+    f" SELECT checkpoint_id FROM checkpoint_sessions WHERE session_id IN ({_SESSIONS})"
+)
 _WITHDRAW_SQL = (
-    # A checkpoint trained on this participant's data holds it too, even if another session made it.
-    f"DELETE FROM checkpoints WHERE block_id IN ({_BLOCKS}) OR checkpoint_id IN"  # noqa: S608 - constant
-    f" (SELECT checkpoint_id FROM checkpoint_sessions WHERE session_id IN ({_SESSIONS}))",
     f"DELETE FROM steps WHERE block_id IN ({_BLOCKS})",  # noqa: S608 - constant
     f"DELETE FROM takeovers WHERE block_id IN ({_BLOCKS})",  # noqa: S608 - constant
     f"DELETE FROM episodes WHERE block_id IN ({_BLOCKS})",  # noqa: S608 - constant
@@ -75,7 +76,6 @@ _WITHDRAW_SQL = (
     f"DELETE FROM consent WHERE session_id IN ({_SESSIONS})",  # noqa: S608 - constant
     f"DELETE FROM notes WHERE participant_id = :pid OR session_id IN ({_SESSIONS})",  # noqa: S608 - constant
     "DELETE FROM files WHERE participant_id = :pid",
-    f"DELETE FROM checkpoint_sessions WHERE session_id IN ({_SESSIONS})",  # noqa: S608 - constant
     f"DELETE FROM blocks WHERE session_id IN ({_SESSIONS})",  # noqa: S608 - constant
     "DELETE FROM sessions WHERE participant_id = :pid",
     "DELETE FROM export_participants WHERE participant_id = :pid",
@@ -180,13 +180,13 @@ class StudyStore:
             cur = self._conn.execute(sql, params)
             return int(cur.lastrowid or 0)
 
-    def query(self, sql: str, params: Sequence[Any] = ()) -> list[dict[str, Any]]:
+    def query(self, sql: str, params: Sequence[Any] | dict[str, Any] = ()) -> list[dict[str, Any]]:
         """Rows of a read-only, parameterised query as dicts (for export and report)."""
         with self._lock:
             self._flush_locked()
             return [dict(r) for r in self._conn.execute(sql, params).fetchall()]
 
-    def query_one(self, sql: str, params: Sequence[Any] = ()) -> dict[str, Any] | None:
+    def query_one(self, sql: str, params: Sequence[Any] | dict[str, Any] = ()) -> dict[str, Any] | None:
         rows = self.query(sql, params)
         return rows[0] if rows else None
 
@@ -585,9 +585,13 @@ class StudyStore:
                 "SELECT e.export_id, e.out_path, e.created_utc FROM exports e JOIN export_participants ep"
                 " ON ep.export_id = e.export_id WHERE ep.participant_id = ? ORDER BY e.export_id", (participant_id,))
             number = self.participant(participant_id)["number"]  # type: ignore[index]
+            ckpts = [(r["checkpoint_id"],) for r in self.query(_CKPTS, {"pid": participant_id})]
             rows = 0
             self._conn.execute("BEGIN")
             try:
+                for sql in ("DELETE FROM checkpoint_sessions WHERE checkpoint_id = ?",
+                            "DELETE FROM checkpoints WHERE checkpoint_id = ?"):
+                    rows += sum(self._conn.execute(sql, c).rowcount for c in ckpts)
                 # Children first, explicitly, so the tombstone can say how many rows went (the
                 # ON DELETE CASCADE clauses are a safety net, not the mechanism).
                 for sql in _WITHDRAW_SQL:

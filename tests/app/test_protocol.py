@@ -1,0 +1,168 @@
+"""Protocol validation: every shipped protocol loads; every kind of error names its field and line."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+
+from agsa.config import AGSAConfig
+from agsa.errors import ConfigError
+from app.core.protocol import load_protocol, shipped_protocols
+
+GOOD = """\
+[study]
+name = "t"
+
+[[conditions]]
+name = "agsa"
+takeover_steps = 4
+
+[[conditions]]
+name = "pvp"
+
+[environment]
+[environment.train_maps]
+start_seed = 100
+num_scenarios = 50
+[environment.test_maps]
+start_seed = 1000
+num_scenarios = 50
+
+[texts]
+consent = "assets/consent_v1.md"
+consent_version = "1"
+instructions = "assets/instructions_v1.md"
+"""
+
+
+def write(tmp_path: Path, text: str) -> Path:
+    p = tmp_path / "p.toml"
+    p.write_text(text, encoding="utf-8")
+    return p
+
+
+def problems(tmp_path: Path, text: str) -> str:
+    with pytest.raises(ConfigError) as info:
+        load_protocol(write(tmp_path, text))
+    return str(info.value)
+
+
+def line_of(text: str, needle: str, nth: int = 1) -> int:
+    hits = [i for i, ln in enumerate(text.splitlines(), start=1) if needle in ln]
+    return hits[nth - 1]
+
+
+def test_all_shipped_protocols_load() -> None:
+    paths = shipped_protocols()
+    assert {p.name for p in paths} >= {"agsa_paper.toml", "pilot.toml"}
+    for p in paths:
+        proto = load_protocol(p)
+        assert proto.conditions
+        assert proto.read_text("consent").strip() and proto.read_text("instructions").strip()
+        for c in proto.conditions:
+            assert isinstance(proto.agsa_config(c), AGSAConfig)
+
+
+def test_paper_protocol_has_the_papers_settings(paper) -> None:
+    cfg = paper.agsa_config("agsa")
+    assert (cfg.takeover_steps, cfg.pref_reward_ratio, cfg.learner.algo) == (4, 0.03, "td3")
+    env = paper.env_config()
+    assert (env.train_maps.start_seed, env.train_maps.num_scenarios, env.train_maps.traffic_density) == (100, 50, 0.06)
+    assert (env.test_maps.start_seed, env.test_maps.num_scenarios) == (1000, 50)
+    m = paper.model
+    assert m.blocks.env_steps == 20_000
+    assert m.latency.distribution != "none" and m.environment.speedup > 1.0
+    assert set(paper.conditions) == {"agsa", "pvp", "rlif", "failure-prediction"}
+    assert [i.id for i in paper.after_block_instruments()] == ["agsa3item", "nasatlx"]
+
+
+def test_good_minimal_file_loads_with_schema_defaults(tmp_path: Path) -> None:
+    proto = load_protocol(write(tmp_path, GOOD))
+    assert proto.model.blocks.freeze_during_prompts is True
+    assert proto.model.order.scheme == "latin-square"
+    assert len(proto.sha256) == 64
+
+
+def test_unknown_key_is_an_error_with_path_and_line(tmp_path: Path) -> None:
+    text = GOOD.replace('name = "t"', 'name = "t"\ncolour = "red"')
+    msg = problems(tmp_path, text)
+    assert f"line {line_of(text, 'colour')}: study.colour: unknown key" in msg
+
+
+def test_unknown_key_in_second_array_table(tmp_path: Path) -> None:
+    text = GOOD.replace('name = "pvp"', 'name = "pvp"\nlambda = 0.1')
+    msg = problems(tmp_path, text)
+    assert f"line {line_of(text, 'lambda')}: conditions[1].lambda: unknown key" in msg
+
+
+def test_out_of_range_and_wrong_type_and_bad_choice(tmp_path: Path) -> None:
+    text = GOOD.replace("takeover_steps = 4", "takeover_steps = 0").replace(
+        "[environment]\n", '[environment]\nspeedup = "fast"\n'
+    ) + '\n[latency]\ndistribution = "gamma"\n'
+    msg = problems(tmp_path, text)
+    assert "3 problems" in msg
+    assert f"line {line_of(text, 'takeover_steps')}: conditions[0].takeover_steps:" in msg
+    assert f"line {line_of(text, 'speedup')}: environment.speedup:" in msg
+    assert f"line {line_of(text, 'distribution')}: latency.distribution:" in msg
+
+
+def test_missing_required_section(tmp_path: Path) -> None:
+    text = GOOD[: GOOD.index("[texts]")]
+    msg = problems(tmp_path, text)
+    assert "texts: Field required" in msg
+
+
+def test_unknown_method_and_bad_override(tmp_path: Path) -> None:
+    text = GOOD.replace('name = "pvp"', 'name = "pvp2"\n[conditions.overrides]\ngating = { nope = 1 }')
+    msg = problems(tmp_path, text)
+    ln = line_of(text, 'name = "pvp2"') - 1
+    assert f"line {ln}: conditions[1]:" in msg
+    assert "unknown method 'pvp2'" in msg and "unknown setting 'gating.nope'" in msg
+
+
+def test_overlapping_maps_and_cross_section_errors(tmp_path: Path) -> None:
+    text = GOOD.replace("start_seed = 1000", "start_seed = 120")
+    assert "environment: train_maps and test_maps overlap" in problems(tmp_path, text)
+    text = GOOD.replace("assets/consent_v1.md", "assets/nope.md") + '\n[order]\nscheme = "fixed"\nfixed = ["agsa"]\n'
+    msg = problems(tmp_path, text)
+    assert f"line {line_of(text, 'nope.md')}: texts.consent: file not found" in msg
+    assert f"line {line_of(text, 'fixed = [')}: order.fixed: must list every condition" in msg
+
+
+def test_duplicate_condition_and_unknown_instrument(tmp_path: Path) -> None:
+    text = GOOD.replace('name = "pvp"', 'name = "agsa"') + '\n[questionnaires]\nafter_block = ["sus"]\n'
+    msg = problems(tmp_path, text)
+    ln = line_of(text, 'name = "agsa"', 2)
+    assert f"line {ln}: conditions[1].name: duplicate" in msg
+    assert "questionnaires.after_block[0]: unknown instrument 'sus'" in msg
+
+
+def test_custom_instrument_errors(tmp_path: Path) -> None:
+    text = GOOD + (
+        "\n[[questionnaires.custom]]\nid = \"trust\"\nversion = \"1\"\ntitle = \"T\"\n"
+        "[[questionnaires.custom.items]]\nid = \"q1\"\ntext = \"?\"\nlow = 5\nhigh = 1\n"
+    )
+    msg = problems(tmp_path, text)
+    ln = line_of(text, 'id = "q1"') - 1
+    assert f"line {ln}: questionnaires.custom[0].items[0]: high (1) must be above low (5)" in msg
+
+
+def test_participant_id_pattern_rules(tmp_path: Path, pilot) -> None:
+    msg = problems(tmp_path, GOOD.replace('name = "t"', 'name = "t"\nparticipant_id_pattern = ".*"'))
+    assert "study.participant_id_pattern: " in msg
+    assert pilot.check_participant_id("P001") == "P001"
+    for bad in ("Jane Doe", "P1", "P001; DROP TABLE participants", "", "p001"):
+        with pytest.raises(ConfigError, match="participant ID"):
+            pilot.check_participant_id(bad)
+
+
+def test_toml_syntax_error_names_file(tmp_path: Path) -> None:
+    msg = problems(tmp_path, GOOD + "\n[broken\n")
+    assert re.search(r"p\.toml: not valid TOML: .*line \d+", msg)
+
+
+def test_missing_file(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="cannot read protocol file"):
+        load_protocol(tmp_path / "absent.toml")
