@@ -1,0 +1,247 @@
+"""BIDS-like export of the study database in open formats (TSV + JSON sidecars).
+
+Layout (BIDS conventions: labels alphanumeric, ``n/a`` for missing values, a JSON
+sidecar describing every column of every TSV)::
+
+    OUT/
+      dataset_description.json     app version, protocol name(s) and SHA-256, export time
+      README.md
+      participants.tsv/.json       one row per participant
+      phenotype/<instrument>.tsv/.json   questionnaire answers, one row per item answer
+      sub-<id>/ses-<n>/beh/
+        sub-<id>_ses-<n>_blocks.tsv/.json
+        sub-<id>_ses-<n>_steps.tsv/.json       every control step
+        sub-<id>_ses-<n>_takeovers.tsv/.json   takeover segments with I, p and response times
+        sub-<id>_ses-<n>_feedback.tsv/.json    the same answers in long form (one row per answer)
+        sub-<id>_ses-<n>_episodes.tsv/.json, _evaluations, _pauses, _devices, _events, _consent.json
+
+The export is atomic: everything is written into a hidden temporary folder beside
+the target, which is renamed into place at the end; a failure leaves no partial
+export. It never overwrites: an existing target is refused with a one-line error.
+Every export is recorded in the database (``exports`` table) so a later withdrawal
+can say which exports held the participant's data. Operator notes (free text that
+might hold identifying details) are not exported; the app's own event notes are.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from collections.abc import Sequence
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from agsa.errors import UserError
+from app.core.export_columns import COLUMNS, ColumnSpec
+from app.core.storage import StudyStore, utc_now
+from app.core.version import app_version
+
+BIDS_VERSION = "1.9.0"
+NA = "n/a"
+
+
+@dataclass(frozen=True)
+class ExportResult:
+    out: Path
+    export_id: int
+    participants: list[str]
+    files: int
+
+
+def fmt(v: Any) -> str:
+    """One TSV cell: n/a for NULL, repr-exact floats, no tabs or newlines inside a cell."""
+    if v is None:
+        return NA
+    if isinstance(v, bool):
+        return "1" if v else "0"
+    if isinstance(v, float):
+        return repr(v)
+    return str(v).replace("\\", "\\\\").replace("\t", "\\t").replace("\n", "\\n").replace("\r", "\\r")
+
+
+def write_tsv(path: Path, spec: Sequence[ColumnSpec], rows: Sequence[dict[str, Any]]) -> None:
+    names = [c.name for c in spec]
+    with path.open("w", encoding="utf-8", newline="\n") as f:
+        f.write("\t".join(names) + "\n")
+        for r in rows:
+            f.write("\t".join(fmt(r.get(n)) for n in names) + "\n")
+    sidecar = {c.name: c.sidecar() for c in spec}
+    path.with_suffix(".json").write_text(json.dumps(sidecar, indent=2, ensure_ascii=False) + "\n", encoding="utf-8")
+
+
+def read_tsv(path: Path) -> list[dict[str, str]]:
+    """Read a TSV written by ``write_tsv`` back as strings (for tests and analysis scripts)."""
+    lines = path.read_text(encoding="utf-8").split("\n")
+    head = lines[0].split("\t")
+    return [dict(zip(head, ln.split("\t"), strict=True)) for ln in lines[1:] if ln]
+
+
+def _utc(anchor_utc: float, anchor_mono: float, t_mono: float | None) -> str | None:
+    if t_mono is None:
+        return None
+    return datetime.fromtimestamp(anchor_utc + (t_mono - anchor_mono), UTC).isoformat(timespec="milliseconds")
+
+
+def _onset(anchor_mono: float, t_mono: float | None) -> float | None:
+    return None if t_mono is None else round(t_mono - anchor_mono, 6)
+
+
+class _Writer:
+    def __init__(self, store: StudyStore, root: Path) -> None:
+        self.store = store
+        self.root = root
+        self.files = 0
+
+    def tsv(self, rel: str, table: str, rows: Sequence[dict[str, Any]]) -> None:
+        path = self.root / rel
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_tsv(path, COLUMNS[table], rows)
+        self.files += 2
+
+    def json(self, rel: str, obj: Any) -> None:
+        path = self.root / rel
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(obj, indent=2, ensure_ascii=False, default=str) + "\n", encoding="utf-8")
+        self.files += 1
+
+    # -- per session --------------------------------------------------------------------
+    def session(self, pid: str, ses: dict[str, Any]) -> None:
+        sid = ses["session_id"]
+        base = f"sub-{pid}/ses-{ses['session_number']}/beh/sub-{pid}_ses-{ses['session_number']}"
+        blocks = self.store.blocks(sid)
+        by_id = {b["block_id"]: b for b in blocks}
+        block_rows = []
+        for b in blocks:
+            block_rows.append({**b, "started_utc": b["started_utc"], "ended_utc": b["ended_utc"]})
+        self.tsv(f"{base}_blocks.tsv", "blocks", block_rows)
+        steps, takeovers, feedback, episodes, evals = [], [], [], [], []
+        for b in blocks:
+            bid, a_utc, a_mono = b["block_id"], b["anchor_utc"], b["anchor_mono"]
+            ident = {"block_id": bid, "block_index": b["block_index"], "attempt": b["attempt"],
+                     "condition": b["condition"], "kind": b["kind"]}
+            for r in self.store.steps(bid):
+                steps.append({**ident, **r, "onset_s": _onset(a_mono, r["t_mono"]),
+                              "t_utc": _utc(a_utc, a_mono, r["t_mono"])})
+            for r in self.store.takeovers(bid):
+                takeovers.append({**ident, **r, "alert_onset_s": _onset(a_mono, r["alert_t_mono"]),
+                                  "alert_utc": _utc(a_utc, a_mono, r["alert_t_mono"]),
+                                  "finished_onset_s": _onset(a_mono, r["finished_t_mono"])})
+                for q, v, rt in (("evaluation", r["evaluation"], r["evaluation_rt_s"]),
+                                 ("preference", r["preference"], r["preference_rt_s"])):
+                    if r["status"] == "finished" and v is not None:
+                        feedback.append({**ident, "takeover_id": r["takeover_id"], "segment_index": r["segment_index"],
+                                         "question": q, "value": v, "response_time_s": rt,
+                                         "onset_s": _onset(a_mono, r["finished_t_mono"])})
+            for r in self.store.episodes(bid):
+                episodes.append({**ident, **r, "return": r["return_"], "onset_s": _onset(a_mono, r["t_mono"])})
+            for r in self.store.query("SELECT * FROM evaluations WHERE block_id = ? ORDER BY evaluation_id", (bid,)):
+                evals.append({**ident, **r})
+        self.tsv(f"{base}_steps.tsv", "steps", steps)
+        self.tsv(f"{base}_takeovers.tsv", "takeovers", takeovers)
+        self.tsv(f"{base}_feedback.tsv", "feedback", feedback)
+        self.tsv(f"{base}_episodes.tsv", "episodes", episodes)
+        self.tsv(f"{base}_evaluations.tsv", "evaluations", evals)
+        pauses = []
+        for p in self.store.pauses(sid):
+            b = by_id.get(p["block_id"])
+            dur = None if p["ended_mono"] is None else round(p["ended_mono"] - p["started_mono"], 6)
+            pauses.append({**p, "condition": b["condition"] if b else None, "duration_s": dur})
+        self.tsv(f"{base}_pauses.tsv", "pauses", pauses)
+        self.tsv(f"{base}_devices.tsv", "devices",
+                 self.store.query("SELECT * FROM device_events WHERE session_id = ? ORDER BY t_mono", (sid,)))
+        self.tsv(f"{base}_events.tsv", "events",
+                 [n for n in self.store.notes(session_id=sid) if n["kind"] == "event"])
+        self.json(f"{base}_consent.json", self.store.consents(sid))
+        self.json(f"{base}_session.json", {k: v for k, v in ses.items() if k not in ("protocol_text", "pid")})
+
+
+def _target_free(out: Path) -> None:
+    if out.exists():
+        raise UserError(f"export target {out} already exists; exports never overwrite, choose a new folder")
+
+
+def export(store: StudyStore, out: str | Path, participant_id: str | None = None) -> ExportResult:
+    """Export the whole study (or one participant) to a new folder ``out``; atomic, never overwrites."""
+    out = Path(out)
+    _target_free(out)
+    if not out.parent.exists():
+        raise UserError(f"folder {out.parent} does not exist; create it first")
+    if participant_id is not None and store.participant(participant_id) is None:
+        tomb = store.tombstone(participant_id)
+        raise UserError(f"participant {participant_id} " + ("withdrew; nothing to export" if tomb else "not found"))
+    parts = [p for p in store.participants() if participant_id in (None, p["participant_id"])]
+    tmp = out.parent / f".{out.name}.partial-{os.getpid()}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir()
+    try:
+        w = _Writer(store, tmp)
+        sessions = {p["participant_id"]: store.sessions(p["participant_id"]) for p in parts}
+        protocols = {(s["protocol_name"], s["protocol_version"], s["protocol_sha256"]): s["protocol_text"]
+                     for ss in sessions.values() for s in ss}
+        w.json("dataset_description.json", {
+            "Name": ", ".join(sorted({k[0] for k in protocols})) or "AGSA Study",
+            "BIDSVersion": BIDS_VERSION,
+            "DatasetType": "raw",
+            "GeneratedBy": [{"Name": "AGSA Study", "Version": app_version(),
+                             "Description": "Agent-gated shared autonomy driving study application"}],
+            "Protocols": [{"Name": n, "Version": v, "SHA256": h} for (n, v, h) in sorted(protocols)],
+            "ProtocolSHA256": sorted({k[2] for k in protocols}),
+            "ExportScope": "participant" if participant_id else "study",
+            "ExportedUTC": utc_now(),
+            "DatabaseSchemaVersion": store.schema_version,
+        })
+        for (n, v, h), text in protocols.items():
+            (tmp / "protocols").mkdir(exist_ok=True)
+            (tmp / "protocols" / f"{n}_v{v}_{h[:12]}.toml").write_text(text, encoding="utf-8")
+            w.files += 1
+        (tmp / "README.md").write_text(_README, encoding="utf-8")
+        prow = []
+        for p in parts:
+            ss = sessions[p["participant_id"]]
+            prow.append({**p, "participant_id": f"sub-{p['participant_id']}",
+                         "condition_order": ",".join(p["condition_order"]), "n_sessions": len(ss),
+                         "sessions_completed": sum(1 for s in ss if s["status"] == "completed")})
+        w.tsv("participants.tsv", "participants", prow)
+        _phenotype(store, w, parts, sessions)
+        for p in parts:
+            for ses in sessions[p["participant_id"]]:
+                w.session(p["participant_id"], ses)
+        _target_free(out)  # someone may have created it meanwhile
+        os.rename(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    ids = [p["participant_id"] for p in parts]
+    eid = store.record_export(out.resolve(), "participant" if participant_id else "study", ids, app_version())
+    return ExportResult(out=out, export_id=eid, participants=ids, files=w.files)
+
+
+def _phenotype(store: StudyStore, w: _Writer, parts: list[dict[str, Any]],
+               sessions: dict[str, list[dict[str, Any]]]) -> None:
+    by_inst: dict[str, list[dict[str, Any]]] = {}
+    for p in parts:
+        for ses in sessions[p["participant_id"]]:
+            blocks = {b["block_id"]: b for b in store.blocks(ses["session_id"])}
+            for a in store.answers(ses["session_id"]):
+                b = blocks.get(a["block_id"])
+                by_inst.setdefault(a["instrument_id"], []).append({
+                    **a, "participant_id": f"sub-{p['participant_id']}", "session": ses["session_number"],
+                    "block_index": b["block_index"] if b else None,
+                    "timing": "after-block" if a["block_id"] is not None else "after-session",
+                })
+    for inst, rows in sorted(by_inst.items()):
+        w.tsv(f"phenotype/{inst}.tsv", "phenotype", rows)
+
+
+_README = """# AGSA Study export
+
+BIDS-like: `participants.tsv`, `phenotype/<instrument>.tsv`, and per session
+`sub-<id>/ses-<n>/beh/*.tsv`. Every TSV has a JSON sidecar describing each column.
+Missing values are `n/a`. Times: `onset_s` is seconds since the block started (one
+monotonic clock per block), `*_utc` is ISO-8601 UTC derived from the block's anchor.
+`dataset_description.json` names the app version and the protocol hash; the
+protocol files themselves are under `protocols/`.
+"""
