@@ -21,7 +21,7 @@ from app.core.devices.monitor import DeviceMonitor
 EVENT_KINDS: frozenset[str] = frozenset(
     {
         "connected",  # payload: describe() of the device (profile, calibration file)
-        "disconnected",  # payload: reason ("unplugged", "stale", "stopped", "error: ...")
+        "disconnected",  # payload: reason ("unplugged", "stale", "stopped", "error: ..."), describe()
         "device_lost",  # session paused; payload: reason
         "device_restored",  # resume countdown started; payload: countdown_s
         "resumed",  # countdown elapsed, session resumes
@@ -124,7 +124,9 @@ class DeviceEventRecorder:
         # Closures (held strongly by psygnal) bind the device, so one recorder serves several.
         device.sig_connected.connect(lambda _id: self._on_connected(device))
         device.sig_disconnected.connect(
-            lambda _id, reason: self.record("disconnected", device.info, {"reason": reason})
+            lambda _id, reason: self.record(
+                "disconnected", device.info, {"reason": reason, **device.describe()}
+            )
         )
         device.sig_button.connect(lambda name, t: self.record("button", device.info, {"button": name}, t))
         device.sig_warning.connect(

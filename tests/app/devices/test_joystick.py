@@ -140,7 +140,8 @@ def test_hot_plug_pauses_and_resumes_after_countdown(rig):
         "device_restored",
         "resumed",
     ]
-    assert sink.events[1].payload == {"reason": "unplugged"}
+    assert sink.events[1].payload["reason"] == "unplugged"
+    assert sink.events[1].payload["profile"] == "generic gamepad"
     assert all(e.utc.endswith("+00:00") for e in sink.events)
     dev.stop()
     assert dev.state is ConnectionState.STOPPED and not mon.paused  # stopping is not a loss
