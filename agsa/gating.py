@@ -1,0 +1,206 @@
+"""Gating strategies: who drives at the next control step (paper §3.2, Eq. 1).
+
+A gate has an acting side (``Gate``: decides at each agent step, runs on the loop's
+thread with its own weight copy) and, if it learns, a training side owned by the
+trainer (``GateLearner``). AGSA's gate is value-based:
+
+    pi_g(s) = 1  iff  Q_g(s, 1) > Q_g(s, 0)                                   (Eq. 1)
+
+Q_g is trained by double-DQN on D_g with a Polyak target (tau = 0.005) and
+
+    r_g = I(s_t) + lambda * sum_{n<k} r_psi(s_{t+n}, a^h_{t+n})   for a takeover,
+    r_g = lambda * r_psi(s_t, a^pi_t)                               otherwise   (§3.2, Alg. 1 l.7, 10)
+
+How the takeover transition (s_t, 1, s_{t+k}) is discounted: as an option of an SMDP.
+The reward is the undiscounted segment sum, as the paper writes it, and the bootstrap
+is gamma**k * Q_targ(s_{t+k}, 0), with k = T (or fewer if the episode ended during the
+takeover). The action at s_{t+k} is 0, not the argmax, because Algorithm 1 forbids a
+new takeover on the step right after one ends (``previous_intervene``).
+
+r_psi keeps changing while it trains, so r_g is rebuilt on every minibatch from the
+stored segment and the current r_psi (as PEBBLE relabels), instead of being frozen
+at append time.
+
+Baseline gates (ensemble, failure prediction) implement ``Gate`` in agsa/baselines/.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from agsa.buffers import GateBatch, RingBuffer
+from agsa.config import AGSAConfig, GateConfig
+from agsa.nets import DiscreteQ, clone_state, soft_update
+from agsa.reward_model import RewardModel
+
+
+@dataclass(frozen=True)
+class GateDecision:
+    """What a gate decided at one agent step, and why (for the view and the logs)."""
+
+    intervene: bool
+    tendency: float
+    """Intervention tendency in [0, 1]; for the value gate sigmoid(Q_g(s,1) - Q_g(s,0))."""
+    q0: float = math.nan
+    q1: float = math.nan
+    explored: bool = False
+    """True when epsilon-greedy exploration, not Eq. 1, chose the action."""
+
+
+@runtime_checkable
+class Gate(Protocol):
+    """The acting side of a gating strategy (one instance per loop, on the loop's thread)."""
+
+    name: str
+
+    def decide(self, obs: np.ndarray, agent_action: np.ndarray, env_step: int) -> GateDecision:
+        """Decide at state `obs` (the learner proposes `agent_action`) whether to hand over."""
+        ...
+
+    def load_weights(self, weights: dict[str, Any]) -> None:
+        """Load the trainer's published weights (``GateLearner.publish()``)."""
+        ...
+
+    def state_dict(self) -> dict[str, Any]:
+        """RNG and schedule state for checkpoints."""
+        ...
+
+    def load_state_dict(self, state: dict[str, Any]) -> None: ...
+
+
+@runtime_checkable
+class GateLearner(Protocol):
+    """The training side of a gating strategy (owned by the trainer)."""
+
+    def update(self, buffers: Any, reward_model: RewardModel, rng: np.random.Generator) -> dict[str, float]:
+        """One gradient step; returns scalar stats (empty while there is too little data)."""
+        ...
+
+    def publish(self) -> dict[str, Any]:
+        """Weight copies for the acting side."""
+        ...
+
+    def state_dict(self) -> dict[str, Any]: ...
+
+    def load_state_dict(self, state: dict[str, Any]) -> None: ...
+
+
+def epsilon_at(cfg: GateConfig, env_step: int) -> float:
+    """Linear decay from epsilon_start to epsilon_end over epsilon_decay_steps (0 = paper: none)."""
+    if cfg.epsilon_start <= 0.0 and cfg.epsilon_end <= 0.0:
+        return 0.0
+    frac = min(1.0, env_step / max(1, cfg.epsilon_decay_steps))
+    return cfg.epsilon_start + frac * (cfg.epsilon_end - cfg.epsilon_start)
+
+
+class ValueGate:
+    """AGSA's gate, acting side: Eq. 1 on a local copy of Q_g (+ optional epsilon-greedy)."""
+
+    name = "value"
+
+    def __init__(self, obs_dim: int, cfg: GateConfig, rng: np.random.Generator) -> None:
+        self.cfg = cfg
+        self.q = DiscreteQ(obs_dim, cfg.hidden, cfg.q_init_bias)
+        self.q.eval()
+        self.rng = rng
+
+    @torch.no_grad()
+    def q_values(self, obs: np.ndarray) -> tuple[float, float]:
+        q = self.q(torch.as_tensor(obs, dtype=torch.float32).reshape(1, -1))[0]
+        return float(q[0]), float(q[1])
+
+    def decide(self, obs: np.ndarray, agent_action: np.ndarray, env_step: int) -> GateDecision:
+        q0, q1 = self.q_values(obs)
+        tendency = 1.0 / (1.0 + math.exp(-(q1 - q0)))
+        eps = epsilon_at(self.cfg, env_step)
+        # Draw every step (even at eps = 0) so the RNG stream does not depend on the schedule.
+        u, coin = self.rng.random(), self.rng.random()
+        if u < eps:
+            return GateDecision(bool(coin < 0.5), tendency, q0, q1, explored=True)
+        return GateDecision(q1 > q0, tendency, q0, q1)  # Eq. 1: strict inequality
+
+    def load_weights(self, weights: dict[str, Any]) -> None:
+        self.q.load_state_dict(weights["q"])
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"rng": self.rng.bit_generator.state, "q": clone_state(self.q)}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.rng.bit_generator.state = state["rng"]
+        self.q.load_state_dict(state["q"])
+
+
+class ValueGateLearner:
+    """AGSA's gate, training side: double-DQN on D_g with the SMDP takeover transition."""
+
+    def __init__(self, obs_dim: int, cfg: AGSAConfig) -> None:
+        self.cfg = cfg
+        g = cfg.gating
+        self.q = DiscreteQ(obs_dim, g.hidden, g.q_init_bias)
+        self.q_target = copy.deepcopy(self.q)
+        self.optimizer = torch.optim.AdamW(self.q.parameters(), lr=g.lr, weight_decay=g.weight_decay)
+
+    def gate_rewards(self, batch: GateBatch, reward_model: RewardModel) -> torch.Tensor:
+        """r_g for each transition, rebuilt with the current r_psi and the ablation switches."""
+        cfg = self.cfg
+        is_takeover = torch.as_tensor(batch.gate_actions == 1, dtype=torch.float32)
+        r = torch.zeros(len(batch.gate_actions))
+        if cfg.use_eval_feedback:
+            i_t = torch.as_tensor(batch.eval_feedback)
+            if cfg.gating.eval_centred:
+                i_t = 2.0 * i_t - 1.0  # option: an unneeded takeover costs -1 instead of 0
+            r = r + is_takeover * i_t
+        if cfg.use_pref_feedback:
+            r_psi_sum = reward_model.segment_sum(
+                torch.as_tensor(batch.seg_obs), torch.as_tensor(batch.seg_actions), torch.as_tensor(batch.seg_mask)
+            )
+            r = r + cfg.pref_reward_ratio * r_psi_sum
+        return r
+
+    def update(self, buffers: Any, reward_model: RewardModel, rng: np.random.Generator) -> dict[str, float]:
+        d_g: RingBuffer = buffers.d_g
+        g = self.cfg.gating
+        if len(d_g) < g.learning_starts:
+            return {}
+        batch: GateBatch = d_g.sample(rng, g.batch_size)
+        obs = torch.as_tensor(batch.obs)
+        next_obs = torch.as_tensor(batch.next_obs)
+        a_g = torch.as_tensor(batch.gate_actions)
+        r_g = self.gate_rewards(batch, reward_model)
+        with torch.no_grad():
+            # Double DQN: the online net picks a', the target net values it. After a takeover
+            # a' = 0 is forced (no new takeover right after one ends).
+            a_next = self.q(next_obs).argmax(dim=1)
+            a_next = torch.where(a_g == 1, torch.zeros_like(a_next), a_next)
+            q_next = self.q_target(next_obs).gather(1, a_next[:, None]).squeeze(1)
+            discount = torch.as_tensor(g.gamma) ** torch.as_tensor(batch.steps)  # SMDP: gamma**k
+            target = r_g + discount * (1.0 - torch.as_tensor(batch.dones)) * q_next
+        q_taken = self.q(obs).gather(1, a_g[:, None]).squeeze(1)
+        loss = F.mse_loss(q_taken, target)
+        self.optimizer.zero_grad()
+        loss.backward()
+        self.optimizer.step()
+        soft_update(self.q_target, self.q, g.tau)
+        return {"gate_loss": float(loss.item()), "gate_q": float(q_taken.mean().item())}
+
+    def publish(self) -> dict[str, Any]:
+        return {"q": clone_state(self.q)}
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "q": self.q.state_dict(),
+            "q_target": self.q_target.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.q.load_state_dict(state["q"])
+        self.q_target.load_state_dict(state["q_target"])
+        self.optimizer.load_state_dict(state["optimizer"])

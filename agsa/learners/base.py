@@ -1,0 +1,52 @@
+"""What every learning agent offers: an acting policy (loop side) and an update (trainer side).
+
+Acting and learning are separate objects (Tianshou's Policy / Algorithm split): the
+trainer owns the networks and optimizers and publishes weight copies; the loop's
+``ActingPolicy`` holds its own copy of the actor, so no module crosses threads.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+import torch
+
+
+@runtime_checkable
+class ActingPolicy(Protocol):
+    """The learner's policy on the loop's thread."""
+
+    def act(self, obs: np.ndarray, explore: bool = True) -> np.ndarray:
+        """Action in [-1, 1]^act_dim, float32; exploration noise only when `explore`."""
+        ...
+
+    def load_weights(self, weights: dict[str, Any]) -> None: ...
+
+    def state_dict(self) -> dict[str, Any]: ...
+
+    def load_state_dict(self, state: dict[str, Any]) -> None: ...
+
+
+@runtime_checkable
+class Learner(Protocol):
+    """The learner's training side (owned by the trainer)."""
+
+    def update(
+        self,
+        obs: torch.Tensor,
+        actions: torch.Tensor,
+        rewards: torch.Tensor,
+        next_obs: torch.Tensor,
+        dones: torch.Tensor,
+    ) -> dict[str, float]:
+        """One gradient step on a minibatch; tensors shaped (B, .) and rewards/dones (B,)."""
+        ...
+
+    def publish(self) -> dict[str, Any]:
+        """Weight copies of the actor for ActingPolicy.load_weights."""
+        ...
+
+    def state_dict(self) -> dict[str, Any]: ...
+
+    def load_state_dict(self, state: dict[str, Any]) -> None: ...

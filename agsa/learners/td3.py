@@ -1,0 +1,123 @@
+"""TD3 (Fujimoto et al., 2018), the paper's learner for MetaDrive; CleanRL's update, step-wise.
+
+Names follow CleanRL's ``td3_continuous_action.py``. Weight decay is AdamW's
+(decoupled), Table 7: lr 3e-4, weight decay 1e-3, gamma 0.99, tau 0.005.
+"""
+
+from __future__ import annotations
+
+import copy
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from agsa.config import LearnerConfig
+from agsa.nets import DeterministicActor, TwinCritic, clone_state, soft_update
+
+
+class TD3Policy:
+    """Acting side: deterministic actor + Gaussian exploration noise from a passed-in RNG."""
+
+    def __init__(self, obs_dim: int, act_dim: int, cfg: LearnerConfig, rng: np.random.Generator) -> None:
+        self.cfg = cfg
+        self.actor = DeterministicActor(obs_dim, act_dim, cfg.hidden)
+        self.actor.eval()
+        self.rng = rng
+        self.act_dim = act_dim
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray, explore: bool = True) -> np.ndarray:
+        a = self.actor(torch.as_tensor(obs, dtype=torch.float32).reshape(1, -1))[0].numpy()
+        if explore:
+            a = a + self.rng.normal(0.0, self.cfg.exploration_noise, size=self.act_dim)
+        return np.clip(a, -1.0, 1.0).astype(np.float32)
+
+    def load_weights(self, weights: dict[str, Any]) -> None:
+        self.actor.load_state_dict(weights["actor"])
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"rng": self.rng.bit_generator.state, "actor": clone_state(self.actor)}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.rng.bit_generator.state = state["rng"]
+        self.actor.load_state_dict(state["actor"])
+
+
+class TD3:
+    """Training side: actor, twin critics, their targets and optimizers."""
+
+    def __init__(self, obs_dim: int, act_dim: int, cfg: LearnerConfig, generator: torch.Generator) -> None:
+        self.cfg = cfg
+        self.generator = generator
+        self.actor = DeterministicActor(obs_dim, act_dim, cfg.hidden)
+        self.qf = TwinCritic(obs_dim, act_dim, cfg.hidden)
+        self.target_actor = copy.deepcopy(self.actor)
+        self.qf_target = copy.deepcopy(self.qf)
+        self.q_optimizer = torch.optim.AdamW(self.qf.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+        self.actor_optimizer = torch.optim.AdamW(
+            self.actor.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay
+        )
+        self.n_updates = 0
+
+    def update(
+        self,
+        obs: torch.Tensor,
+        actions: torch.Tensor,
+        rewards: torch.Tensor,
+        next_obs: torch.Tensor,
+        dones: torch.Tensor,
+    ) -> dict[str, float]:
+        cfg = self.cfg
+        with torch.no_grad():
+            noise = torch.randn(actions.shape, generator=self.generator) * cfg.target_noise
+            clipped_noise = noise.clamp(-cfg.noise_clip, cfg.noise_clip)
+            next_state_actions = (self.target_actor(next_obs) + clipped_noise).clamp(-1.0, 1.0)
+            qf1_next_target, qf2_next_target = self.qf_target(next_obs, next_state_actions)
+            min_qf_next_target = torch.min(qf1_next_target, qf2_next_target).squeeze(1)
+            next_q_value = rewards + (1.0 - dones) * cfg.gamma * min_qf_next_target
+
+        qf1_a_values, qf2_a_values = self.qf(obs, actions)
+        qf_loss = F.mse_loss(qf1_a_values.squeeze(1), next_q_value) + F.mse_loss(
+            qf2_a_values.squeeze(1), next_q_value
+        )
+        self.q_optimizer.zero_grad()
+        qf_loss.backward()
+        self.q_optimizer.step()
+        stats = {"qf_loss": float(qf_loss.item()), "qf1": float(qf1_a_values.mean().item())}
+
+        self.n_updates += 1
+        if self.n_updates % cfg.policy_delay == 0:
+            q1_pi, _ = self.qf(obs, self.actor(obs))
+            actor_loss = -q1_pi.mean()
+            self.actor_optimizer.zero_grad()
+            actor_loss.backward()
+            self.actor_optimizer.step()
+            soft_update(self.target_actor, self.actor, cfg.tau)
+            soft_update(self.qf_target, self.qf, cfg.tau)
+            stats["actor_loss"] = float(actor_loss.item())
+        return stats
+
+    def publish(self) -> dict[str, Any]:
+        return {"actor": clone_state(self.actor)}
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "actor": self.actor.state_dict(),
+            "qf": self.qf.state_dict(),
+            "target_actor": self.target_actor.state_dict(),
+            "qf_target": self.qf_target.state_dict(),
+            "q_optimizer": self.q_optimizer.state_dict(),
+            "actor_optimizer": self.actor_optimizer.state_dict(),
+            "n_updates": self.n_updates,
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.actor.load_state_dict(state["actor"])
+        self.qf.load_state_dict(state["qf"])
+        self.target_actor.load_state_dict(state["target_actor"])
+        self.qf_target.load_state_dict(state["qf_target"])
+        self.q_optimizer.load_state_dict(state["q_optimizer"])
+        self.actor_optimizer.load_state_dict(state["actor_optimizer"])
+        self.n_updates = int(state["n_updates"])

@@ -1,0 +1,562 @@
+"""Algorithm 1 as a step-wise state machine: one call advances one control step.
+
+The same object runs headless (agsa/runner.py) and in the app. It asks the gate,
+routes control to the learner or the participant, writes the buffers exactly as
+Algorithm 1 says, and emits events. Training is not in here: the trainer owns the
+networks and the loop only loads published weight copies (``load_weights``).
+
+States: AGENT -> (gate says 1) ALERT -> HUMAN (T steps) -> ASK_EVALUATION
+-> ASK_PREFERENCE -> AGENT. ``step()`` is valid in AGENT and HUMAN; the other
+states wait for an answer (``acknowledge_takeover``, ``answer_evaluation``,
+``answer_preference``), or ``answer_from_participant()`` headless.
+
+Buffers, with s_t the state at which the gate is asked (Algorithm 1):
+- line 5  (takeover at s_t):  D_l <- (s_{t-1}, a_{t-1}, s_t, r_pi = -1, done = 1)
+- line 7  (segment done):     D_g <- (s_t, 1, s_{t+k}, I(s_t) + lambda sum r_psi(sigma)); D_p <- (sigma, sigma', p_t)
+- line 10 (agent acts):       D_l <- (s_{t-1}, a_{t-1}, s_t, 0); D_g <- (s_t, 0, s_{t+1}, lambda r_psi(s_t, a_t))
+The D_l transition of an agent step is completed one step later, when the gate's
+answer at the next state is known. An episode that ends during a takeover resets the
+environment (§3.3); the learner's trajectory already ended at the takeover.
+"""
+
+from __future__ import annotations
+
+import pickle
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Any, Protocol
+
+import numpy as np
+from psygnal import Signal
+
+from agsa.buffers import Buffers, pad_segment
+from agsa.conditions import Condition, get_condition
+from agsa.config import AGSAConfig
+from agsa.gating import Gate, GateDecision
+from agsa.learners.base import ActingPolicy
+from agsa.participants.base import DriveContext, Participant, Segment
+
+
+class EnvLike(Protocol):
+    """What the loop needs of an environment (DrivingEnv, or a toy env in tests)."""
+
+    obs_dim: int
+    act_dim: int
+    map_seed: int | None
+
+    def reset(self, map_seed: int | None = None) -> np.ndarray: ...
+
+    def step(self, action: np.ndarray) -> Any:
+        """A StepResult-like object: obs, reward, cost, terminated, truncated, success,
+        route_completion, done."""
+        ...
+
+
+class LoopState(Enum):
+    AGENT = "agent"
+    ALERT = "alert"
+    HUMAN = "human"
+    ASK_EVALUATION = "ask_evaluation"
+    ASK_PREFERENCE = "ask_preference"
+
+
+# -- events -------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class EpisodeStarted:
+    episode: int
+    map_seed: int | None
+    env_step: int
+
+
+@dataclass(frozen=True)
+class StepRecord:
+    """Every executed control step."""
+
+    env_step: int
+    """Index of this step in the run (0-based)."""
+    episode: int
+    map_seed: int | None
+    controller: str
+    """'agent' or 'human'."""
+    agent_action: np.ndarray
+    """The learner's proposal at this state (its executed action when it drives)."""
+    executed_action: np.ndarray
+    gate_tendency: float
+    gate_q0: float
+    gate_q1: float
+    cost: float
+    reward: float
+    """MetaDrive's reward: recorded, never used for training."""
+    success: bool
+    route_completion: float
+    done: bool
+
+
+@dataclass(frozen=True)
+class TakeoverRequested:
+    env_step: int
+    tendency: float
+    takeover: int
+    """Index of this takeover in the run."""
+
+
+@dataclass(frozen=True)
+class SegmentFinished:
+    segment: int
+    start_step: int
+    end_step: int
+    """env_step after the segment's last step (exclusive)."""
+    length: int
+    evaluation: int | None
+    """I(s_t); None when the condition does not ask it."""
+    preference: float | None
+    """p_t versus the previous segment; None for the first segment or when not asked."""
+    evaluation_rt_s: float | None = None
+    preference_rt_s: float | None = None
+
+
+@dataclass(frozen=True)
+class EpisodeEnded:
+    episode: int
+    map_seed: int | None
+    episodic_return: float
+    episodic_cost: float
+    success: bool
+    route_completion: float
+    length: int
+    ended_in_takeover: bool
+    human_steps: int
+    takeovers: int
+
+
+Event = EpisodeStarted | StepRecord | TakeoverRequested | SegmentFinished | EpisodeEnded
+
+
+@dataclass
+class Agents:
+    """The acting side of a condition: the learner's policy copy and the gate (None if human-gated)."""
+
+    policy: ActingPolicy
+    gate: Gate | None
+
+    def load_weights(self, weights: Any) -> None:
+        """Load an ``ActingWeights`` published by the trainer."""
+        self.policy.load_weights(weights.policy)
+        if self.gate is not None and weights.gate:
+            self.gate.load_weights(weights.gate)
+
+
+@dataclass
+class _Takeover:
+    start_obs: np.ndarray
+    start_step: int
+    agent_action: np.ndarray
+    segment: Segment = field(default_factory=Segment)
+    prejudged_eval: int | None = None
+    end_obs: np.ndarray | None = None
+    terminated: bool = False
+    evaluation: int | None = None
+    evaluation_rt: float | None = None
+
+
+@dataclass
+class LoopStats:
+    env_steps: int = 0
+    agent_steps: int = 0
+    human_steps: int = 0
+    takeovers: int = 0
+    episodes_done: int = 0
+    total_cost: float = 0.0
+    successes: int = 0
+
+
+class InteractionLoop:
+    """Algorithm 1, lines 3-11, one control step per ``step()``."""
+
+    sig_event = Signal(object)
+    """Every event, as it happens: (event: EpisodeStarted | StepRecord | TakeoverRequested |
+    SegmentFinished | EpisodeEnded)."""
+
+    def __init__(
+        self,
+        env: EnvLike,
+        agents: Agents,
+        buffers: Buffers,
+        cfg: AGSAConfig,
+        participant: Participant,
+        condition: Condition | str = "agsa",
+    ) -> None:
+        self.env = env
+        self.agents = agents
+        self.buffers = buffers
+        self.condition = get_condition(condition) if isinstance(condition, str) else condition
+        self.cfg = cfg
+        self.participant = participant
+        self.T = cfg.takeover_steps
+        self.ask_eval = self.condition.asks_evaluation(cfg)
+        self.ask_pref = self.condition.asks_preference(cfg)
+        # An on-screen participant answers after driving; a simulated one judges I(s_t) at s_t,
+        # while the simulator is still at that state (its judgement reads the vehicle).
+        self.interactive = bool(getattr(participant, "interactive", False))
+        self.state = LoopState.AGENT
+        self.stats = LoopStats()
+        self.episode = -1
+        self.obs: np.ndarray | None = None
+        self.previous_intervene = False
+        self.needs_reset = True
+        self._pending_l: tuple[np.ndarray, np.ndarray, np.ndarray, bool] | None = None
+        self._takeover: _Takeover | None = None
+        self._previous_segment: Segment | None = None
+        self._segments = 0
+        self._ep = _EpisodeTally()
+        self.last_decision = GateDecision(False, float("nan"))
+
+    # -- public API ---------------------------------------------------------------------------
+    @property
+    def at_episode_boundary(self) -> bool:
+        """True between episodes with nothing pending: the place to switch maps or checkpoint."""
+        return self.needs_reset and self.state is LoopState.AGENT
+
+    def load_weights(self, weights: Any) -> None:
+        self.agents.load_weights(weights)
+
+    def ensure_started(self) -> list[Event]:
+        """Reset the environment if an episode must begin (done lazily by ``step``)."""
+        events: list[Event] = []
+        if self.needs_reset:
+            self._reset(events)
+        return self._emit(events)
+
+    def step(self) -> list[Event]:
+        """Advance one control step (states AGENT or HUMAN); returns what happened."""
+        if self.state not in (LoopState.AGENT, LoopState.HUMAN):
+            raise RuntimeError(f"step() called in state {self.state.name}; answer the pending prompt first")
+        events: list[Event] = []
+        if self.needs_reset:
+            self._reset(events)
+        if self.state is LoopState.AGENT:
+            self._agent_step(events)
+        else:
+            self._human_step(events)
+        return self._emit(events)
+
+    def acknowledge_takeover(self) -> list[Event]:
+        """ALERT -> HUMAN: the participant has taken the controls."""
+        self._require(LoopState.ALERT)
+        self.state = LoopState.HUMAN
+        return []
+
+    def answer_evaluation(self, evaluation: int, rt_s: float | None = None) -> list[Event]:
+        """ASK_EVALUATION -> ASK_PREFERENCE (if there is a previous segment) or AGENT."""
+        self._require(LoopState.ASK_EVALUATION)
+        if evaluation not in (0, 1):
+            raise ValueError(f"evaluation must be 0 or 1, got {evaluation!r}")
+        tk = self._takeover
+        assert tk is not None
+        tk.evaluation, tk.evaluation_rt = int(evaluation), rt_s
+        if self.ask_pref and self._previous_segment is not None:
+            self.state = LoopState.ASK_PREFERENCE
+            return []
+        return self._emit(self._finish_segment(None, None))
+
+    def answer_preference(self, preference: float, rt_s: float | None = None) -> list[Event]:
+        """ASK_PREFERENCE -> AGENT, p_t in {0, 0.5, 1}."""
+        self._require(LoopState.ASK_PREFERENCE)
+        if preference not in (0.0, 0.5, 1.0):
+            raise ValueError(f"preference must be 0, 0.5 or 1, got {preference!r}")
+        return self._emit(self._finish_segment(float(preference), rt_s))
+
+    def answer_from_participant(self) -> list[Event]:
+        """Headless: let ``self.participant`` answer whatever is pending."""
+        if self.state is LoopState.ALERT:
+            return self.acknowledge_takeover()
+        tk = self._takeover
+        if self.state is LoopState.ASK_EVALUATION:
+            assert tk is not None
+            if tk.prejudged_eval is None:
+                ctx = DriveContext(self.env, tk.start_obs, tk.agent_action, tk.start_step)  # type: ignore[arg-type]
+                tk.prejudged_eval = int(self.participant.evaluate(ctx))
+            return self.answer_evaluation(tk.prejudged_eval, None)
+        if self.state is LoopState.ASK_PREFERENCE:
+            assert tk is not None and self._previous_segment is not None
+            return self.answer_preference(self.participant.prefer(tk.segment, self._previous_segment), None)
+        return []
+
+    def advance(self) -> list[Event]:
+        """Headless convenience: answer anything pending from the participant, then ``step()``."""
+        events: list[Event] = []
+        while self.state not in (LoopState.AGENT, LoopState.HUMAN):
+            events += self.answer_from_participant()
+        return events + self.step()
+
+    # -- Algorithm 1 --------------------------------------------------------------------------
+    def _agent_step(self, events: list[Event]) -> None:
+        s_t = self.obs
+        assert s_t is not None
+        a_pi = self.agents.policy.act(s_t, explore=True)
+        ctx = DriveContext(self.env, s_t, a_pi, self.stats.env_steps)  # type: ignore[arg-type]
+        if self.condition.human_gated:
+            wants = (not self.previous_intervene) and self._participant_takes_over(ctx)
+            decision = GateDecision(wants, float(wants))
+        else:
+            assert self.agents.gate is not None
+            if self.condition.labels_takeovers:
+                # Failure prediction imitates the participant's own takeover decisions (Liu et al. 2023a).
+                label = float(self.participant.wants_takeover(ctx))
+                self.buffers.d_t.append(obs=s_t, actions=a_pi, labels=label)
+            decision = self.agents.gate.decide(s_t, a_pi, self.stats.env_steps)
+        self.last_decision = decision
+        # Line 4: Q_g(s_t,1) > Q_g(s_t,0) and not previous_intervene
+        if decision.intervene and not self.previous_intervene:
+            self._flush_learner(r_pi=-1.0, done=True)  # line 5
+            tk = _Takeover(start_obs=s_t, start_step=self.stats.env_steps, agent_action=a_pi)
+            if self.ask_eval and not self.interactive:
+                tk.prejudged_eval = int(self.participant.evaluate(ctx))
+            self._takeover = tk
+            self.stats.takeovers += 1
+            self._ep.takeovers += 1
+            # Human-gated: the participant already has the controls; no alert.
+            self.state = LoopState.HUMAN if self.condition.human_gated else LoopState.ALERT
+            events.append(TakeoverRequested(self.stats.env_steps, decision.tendency, self.stats.takeovers - 1))
+            return
+        # Lines 10-11: complete the learner's previous transition with r_pi = 0, then act.
+        self._flush_learner(r_pi=0.0, done=None)
+        res = self.env.step(a_pi)
+        self.buffers.d_g.append(  # (s_t, 0, s_{t+1}, lambda r_psi(s_t, a_t))
+            obs=s_t,
+            gate_actions=0,
+            eval_feedback=0.0,
+            **_segment_fields(s_t[None], a_pi[None], self.T),
+            next_obs=res.obs,
+            dones=float(res.terminated),
+            steps=1.0,
+        )
+        self._pending_l = (s_t, a_pi, res.obs, bool(res.terminated))
+        self.previous_intervene = False
+        self.stats.agent_steps += 1
+        self._record(events, "agent", a_pi, a_pi, decision, res)
+        if res.done:
+            self._flush_learner(r_pi=0.0, done=None)
+            self._end_episode(events, res, in_takeover=False)
+
+    def _human_step(self, events: list[Event]) -> None:
+        tk = self._takeover
+        s = self.obs
+        assert tk is not None and s is not None
+        a_pi = self.agents.policy.act(s, explore=False)  # the learner's proposal, for D_h and the view
+        a_h = np.asarray(self.participant.act(DriveContext(self.env, s, a_pi, self.stats.env_steps)), np.float32)  # type: ignore[arg-type]
+        res = self.env.step(a_h)
+        tk.segment.append(s, a_h, res.reward, res.cost)
+        self.buffers.d_h.append(
+            obs=s,
+            human_actions=a_h,
+            agent_actions=a_pi,
+            next_obs=res.obs,
+            dones=float(res.terminated),
+            starts=float(len(tk.segment) == 1),
+        )
+        self.stats.human_steps += 1
+        self._ep.human_steps += 1
+        self._record(events, "human", a_pi, a_h, self.last_decision, res)
+        k = len(tk.segment)
+        finished = res.done or k >= self.T
+        if finished and self.condition.human_gated and not res.done:
+            # Human-gated: control stays with the participant while they still want it.
+            a_next = self.agents.policy.act(res.obs, explore=False)
+            ctx = DriveContext(self.env, res.obs, a_next, self.stats.env_steps)  # type: ignore[arg-type]
+            finished = not self._participant_takes_over(ctx)
+        if not finished:
+            return
+        tk.end_obs, tk.terminated = res.obs, bool(res.terminated)
+        self.previous_intervene = True
+        if res.done:
+            self._end_episode(events, res, in_takeover=True)  # the env resets on the next step()
+        if self.ask_eval:
+            self.state = LoopState.ASK_EVALUATION
+        elif self.ask_pref and self._previous_segment is not None:
+            self.state = LoopState.ASK_PREFERENCE
+        else:
+            events += self._finish_segment(None, None)
+
+    def _participant_takes_over(self, ctx: DriveContext) -> bool:
+        """Human-gated: the participant's own decision, or the condition's rule (BC: always)."""
+        rule = self.condition.takeover_rule
+        return bool(rule(self.participant, ctx) if rule is not None else self.participant.wants_takeover(ctx))
+
+    def _finish_segment(self, preference: float | None, pref_rt: float | None) -> list[Event]:
+        """Line 7: D_g <- (s_t, 1, s_{t+k}, ...), D_p <- (sigma, sigma', p_t); sigma' <- sigma."""
+        tk = self._takeover
+        assert tk is not None and tk.end_obs is not None
+        seg = tk.segment
+        # Human-gated segments last as long as the participant wants (often > T) and no gate learns from them.
+        if not self.condition.human_gated:
+            self.buffers.d_g.append(
+                obs=tk.start_obs,
+                gate_actions=1,
+                eval_feedback=float(tk.evaluation or 0),
+                **_segment_fields(seg.obs_array(), seg.act_array(), self.T),
+                next_obs=tk.end_obs,
+                dones=float(tk.terminated),
+                steps=float(len(seg)),  # bootstrap with gamma**k (see agsa/gating.py)
+            )
+        if preference is not None and self._previous_segment is not None:
+            prev = self._previous_segment
+            o, a, m = pad_segment(seg.obs_array(), seg.act_array(), self.T)
+            po, pa, pm = pad_segment(prev.obs_array(), prev.act_array(), self.T)
+            self.buffers.d_p.append(
+                seg_obs=o, seg_actions=a, seg_mask=m, prev_obs=po, prev_actions=pa, prev_mask=pm, prefs=preference
+            )
+        event = SegmentFinished(
+            segment=self._segments,
+            start_step=tk.start_step,
+            end_step=tk.start_step + len(seg),
+            length=len(seg),
+            evaluation=tk.evaluation if self.ask_eval else None,
+            preference=preference,
+            evaluation_rt_s=tk.evaluation_rt,
+            preference_rt_s=pref_rt,
+        )
+        self._segments += 1
+        self._previous_segment = seg
+        self._takeover = None
+        self.state = LoopState.AGENT
+        return [event]
+
+    def _flush_learner(self, r_pi: float, done: bool | None) -> None:
+        """Complete the pending D_l transition (s_{t-1}, a_{t-1}, s_t) with its r_pi."""
+        if self._pending_l is None:
+            return
+        s, a, s_next, terminated = self._pending_l
+        self.buffers.d_l.append(
+            obs=s, actions=a, rewards=r_pi, next_obs=s_next, dones=float(terminated if done is None else done)
+        )
+        self._pending_l = None
+
+    # -- episodes and events ------------------------------------------------------------------
+    def _reset(self, events: list[Event]) -> None:
+        self.obs = np.asarray(self.env.reset(), dtype=np.float32)
+        self.participant.begin_episode()
+        self.episode += 1
+        self.previous_intervene = False
+        self._pending_l = None
+        self.needs_reset = False
+        self._ep = _EpisodeTally()
+        events.append(EpisodeStarted(self.episode, self.env.map_seed, self.stats.env_steps))
+
+    def _end_episode(self, events: list[Event], res: Any, in_takeover: bool) -> None:
+        self.stats.episodes_done += 1
+        self.stats.successes += int(res.success)
+        events.append(
+            EpisodeEnded(
+                episode=self.episode,
+                map_seed=self.env.map_seed,
+                episodic_return=self._ep.ret,
+                episodic_cost=self._ep.cost,
+                success=bool(res.success),
+                route_completion=float(res.route_completion),
+                length=self._ep.length,
+                ended_in_takeover=in_takeover,
+                human_steps=self._ep.human_steps,
+                takeovers=self._ep.takeovers,
+            )
+        )
+        self.needs_reset = True
+
+    def _record(
+        self, events: list[Event], who: str, a_pi: np.ndarray, a_exec: np.ndarray, d: GateDecision, res: Any
+    ) -> None:
+        self._ep.ret += float(res.reward)
+        self._ep.cost += float(res.cost)
+        self._ep.length += 1
+        self.stats.total_cost += float(res.cost)
+        events.append(
+            StepRecord(
+                env_step=self.stats.env_steps,
+                episode=self.episode,
+                map_seed=self.env.map_seed,
+                controller=who,
+                agent_action=a_pi,
+                executed_action=a_exec,
+                gate_tendency=d.tendency,
+                gate_q0=d.q0,
+                gate_q1=d.q1,
+                cost=float(res.cost),
+                reward=float(res.reward),
+                success=bool(res.success),
+                route_completion=float(res.route_completion),
+                done=bool(res.done),
+            )
+        )
+        self.stats.env_steps += 1
+        self.obs = np.asarray(res.obs, dtype=np.float32)
+
+    def _emit(self, events: list[Event]) -> list[Event]:
+        for e in events:
+            self.sig_event.emit(e)
+        return events
+
+    def _require(self, state: LoopState) -> None:
+        if self.state is not state:
+            raise RuntimeError(f"expected state {state.name}, loop is in {self.state.name}")
+
+    # -- checkpoints --------------------------------------------------------------------------
+    def state_dict(self) -> dict[str, Any]:
+        """Everything needed to continue bit-for-bit; only at an episode boundary."""
+        if not self.at_episode_boundary:
+            raise RuntimeError("the loop can be checkpointed only between episodes")
+        return {
+            "stats": self.stats,
+            "episode": self.episode,
+            "segments": self._segments,
+            "previous_segment": self._previous_segment,
+            "policy": self.agents.policy.state_dict(),
+            "gate": self.agents.gate.state_dict() if self.agents.gate is not None else None,
+            "env": _env_state(self.env),
+            "participant": None if self.interactive else pickle.dumps(self.participant.__dict__),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.stats = state["stats"]
+        self.episode = int(state["episode"])
+        self._segments = int(state["segments"])
+        self._previous_segment = state["previous_segment"]
+        self.agents.policy.load_state_dict(state["policy"])
+        if self.agents.gate is not None and state["gate"] is not None:
+            self.agents.gate.load_state_dict(state["gate"])
+        _load_env_state(self.env, state["env"])
+        if state["participant"] is not None and not self.interactive:
+            self.participant.__dict__.update(pickle.loads(state["participant"]))  # noqa: S301 - our own file
+        self.state, self.needs_reset, self._takeover, self._pending_l = LoopState.AGENT, True, None, None
+
+
+@dataclass
+class _EpisodeTally:
+    ret: float = 0.0
+    cost: float = 0.0
+    length: int = 0
+    human_steps: int = 0
+    takeovers: int = 0
+
+
+def _segment_fields(obs: np.ndarray, actions: np.ndarray, seg_len: int) -> dict[str, np.ndarray]:
+    o, a, m = pad_segment(obs, actions, seg_len)
+    return {"seg_obs": o, "seg_actions": a, "seg_mask": m}
+
+
+def _env_state(env: Any) -> Any:
+    """The env's own RNG state (which map comes next); envs may offer state_dict() instead."""
+    if hasattr(env, "state_dict"):
+        return env.state_dict()
+    rng = getattr(env, "_rng", None)  # DrivingEnv draws training map seeds from _rng
+    return {"rng": rng.bit_generator.state} if rng is not None else None
+
+
+def _load_env_state(env: Any, state: Any) -> None:
+    if state is None:
+        return
+    if hasattr(env, "load_state_dict"):
+        env.load_state_dict(state)
+    elif getattr(env, "_rng", None) is not None:
+        env._rng.bit_generator.state = state["rng"]

@@ -1,0 +1,242 @@
+"""The headless simulated study: loop + trainer inline, evaluation on held-out maps, metrics.
+
+    run_simulation(SimulationSpec(...)) -> metrics dict (also DIR/metrics.json)
+
+It trains on the protocol's training maps with a simulated participant, evaluates the
+learning agent alone (no gate, no participant; paper §4) on the test maps every
+``RunConfig.eval_every`` env steps (at the next episode end, because MetaDrive is
+rebuilt to switch maps) and at the end, scores the participant driving alone on the
+same test maps, and writes DIR/metrics.json, DIR/learning_curve.csv and
+DIR/checkpoint.pt. Training runs inline here at ``updates_per_step`` gradient steps
+per env step; the app runs the same Trainer on a worker thread.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from agsa.checkpoint import load_checkpoint, save_checkpoint
+from agsa.conditions import get_condition
+from agsa.config import AGSAConfig, EnvConfig, RunConfig
+from agsa.evaluation import EvalSummary, evaluate_participant, evaluate_policy
+from agsa.loop import Event, InteractionLoop, StepRecord
+from agsa.participants import make_participant
+from agsa.trainer import Trainer
+
+log = logging.getLogger("agsa.runner")
+
+CURVE_FIELDS = [
+    "env_step",
+    "wall_seconds",
+    "human_steps",
+    "human_attention_rate",
+    "takeovers",
+    "train_safety_cost",
+    "train_episodes",
+    "test_episodes",
+    "test_episodic_return",
+    "test_episodic_cost",
+    "test_success_rate",
+    "test_route_completion",
+]
+
+
+@dataclass
+class SimulationSpec:
+    """One headless run: a condition x participant x seed."""
+
+    condition: str
+    participant: str
+    env_steps: int
+    seed: int
+    out_dir: Path
+    cfg: AGSAConfig = field(default_factory=AGSAConfig)
+    env_cfg: EnvConfig = field(default_factory=EnvConfig)
+    run: RunConfig = field(default_factory=RunConfig)
+    progress: bool = True
+    """Show a tqdm progress bar on stderr."""
+    resume: Path | None = None
+    """Continue from this checkpoint (same condition) instead of starting afresh."""
+
+
+@dataclass
+class _Clock:
+    train: float = 0.0
+    evaluation: float = 0.0
+
+
+def human_involvement(stats: Any, human_gated: bool) -> int:
+    """Table 4's 'human involvement steps': acting steps, plus monitoring steps when human-gated."""
+    return int(stats.env_steps if human_gated else stats.human_steps)
+
+
+def run_simulation(spec: SimulationSpec, on_event: Callable[[Event], None] | None = None) -> dict[str, Any]:
+    """Run the study; returns the metrics that were written to ``spec.out_dir/metrics.json``."""
+    import torch
+
+    from agsa.sim.env import DrivingEnv
+
+    torch.set_num_threads(1)
+    out = Path(spec.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    condition = get_condition(spec.condition)
+    cfg = condition.config(spec.cfg)
+    t_start = time.perf_counter()
+
+    env = DrivingEnv(spec.env_cfg, split="train", seed=spec.seed)
+    participant = make_participant(spec.participant, seed=spec.seed)
+    trainer = Trainer(env.obs_dim, env.act_dim, cfg, condition, spec.seed)
+    agents = trainer.make_agents(spec.seed)
+    loop = InteractionLoop(env, agents, trainer.buffers, cfg, participant, condition)
+    curve: list[dict[str, Any]] = []
+    if spec.resume is not None:
+        extra = load_checkpoint(spec.resume, trainer, loop)
+        curve = list(extra.get("curve", []))
+    if on_event is not None:
+        loop.sig_event.connect(on_event)
+
+    clock = _Clock()
+
+    def evaluate(episodes: int) -> EvalSummary:
+        t0 = time.perf_counter()
+        summary = evaluate_policy(env, lambda o: agents.policy.act(o, explore=False), episodes)
+        env.use_split("train")
+        clock.evaluation += time.perf_counter() - t0
+        return summary
+
+    def curve_row(summary: EvalSummary) -> dict[str, Any]:
+        s = loop.stats
+        row = {
+            "env_step": s.env_steps,
+            "wall_seconds": round(time.perf_counter() - t_start, 2),
+            "human_steps": s.human_steps,
+            "human_attention_rate": human_involvement(s, condition.human_gated) / max(1, s.env_steps),
+            "takeovers": s.takeovers,
+            "train_safety_cost": s.total_cost,
+            "train_episodes": s.episodes_done,
+            "test_episodes": summary.episodes,
+            "test_episodic_return": summary.episodic_return,
+            "test_episodic_cost": summary.episodic_cost,
+            "test_success_rate": summary.success_rate,
+            "test_route_completion": summary.route_completion,
+        }
+        curve.append(row)
+        return row
+
+    bar = _progress(spec, loop.stats.env_steps)
+    run = spec.run
+    next_eval = (loop.stats.env_steps // run.eval_every + 1) * run.eval_every if run.eval_every > 0 else None
+    next_ckpt = (
+        (loop.stats.env_steps // run.checkpoint_every + 1) * run.checkpoint_every if run.checkpoint_every > 0 else None
+    )
+    owed = 0.0
+    since_publish = 0
+    last_eval = "-"
+    t_train = time.perf_counter()
+    while loop.stats.env_steps < spec.env_steps:
+        events = loop.advance()
+        n_steps = sum(isinstance(e, StepRecord) for e in events)
+        if n_steps:
+            owed += n_steps * cfg.updates_per_step
+            n = int(owed)
+            if n:
+                trainer.train(n)
+                owed -= n
+            since_publish += n_steps
+            if since_publish >= run.publish_every:
+                loop.load_weights(trainer.publish())
+                since_publish = 0
+            if bar is not None:
+                bar.update(n_steps)
+        if loop.at_episode_boundary:
+            if next_eval is not None and loop.stats.env_steps >= next_eval:
+                clock.train += time.perf_counter() - t_train
+                row = curve_row(evaluate(run.eval_episodes))
+                last_eval = f"succ {row['test_success_rate']:.2f} ret {row['test_episodic_return']:.0f}"
+                next_eval = (loop.stats.env_steps // run.eval_every + 1) * run.eval_every
+                t_train = time.perf_counter()
+            if next_ckpt is not None and loop.stats.env_steps >= next_ckpt:
+                save_checkpoint(out / "checkpoint.pt", trainer, loop, {"curve": curve})
+                next_ckpt = (loop.stats.env_steps // run.checkpoint_every + 1) * run.checkpoint_every
+        if bar is not None and n_steps:
+            s = loop.stats
+            bar.set_postfix_str(
+                f"takeovers {s.takeovers} attn {human_involvement(s, condition.human_gated) / max(1, s.env_steps):.2f} "
+                f"eval {last_eval}",
+                refresh=False,
+            )
+    clock.train += time.perf_counter() - t_train
+    if bar is not None:
+        bar.close()
+
+    final = evaluate(run.final_eval_episodes)
+    curve_row(final)
+    t0 = time.perf_counter()
+    alone = evaluate_participant(env, make_participant(spec.participant, seed=spec.seed), run.participant_episodes)
+    clock.evaluation += time.perf_counter() - t0
+    env.close()
+
+    s = loop.stats
+    involvement = human_involvement(s, condition.human_gated)
+    metrics: dict[str, Any] = {
+        "condition": condition.name,
+        "participant": spec.participant,
+        "seed": spec.seed,
+        "env_steps": s.env_steps,
+        "wall_seconds": round(time.perf_counter() - t_start, 2),
+        "train": {
+            "human_involvement_steps": involvement,
+            "human_attention_rate": involvement / max(1, s.env_steps),
+            "human_control_steps": s.human_steps,
+            "agent_steps": s.agent_steps,
+            "takeovers": s.takeovers,
+            "total_safety_cost": s.total_cost,
+            "episodes": s.episodes_done,
+            "success_rate": s.successes / max(1, s.episodes_done),
+            "updates": trainer.updates,
+            "buffer_sizes": {k: len(b) for k, b in trainer.buffers.named().items()},
+        },
+        "test": final.as_dict(),
+        "participant_alone": alone.as_dict(),
+        "throughput": {
+            "train_wall_seconds": round(clock.train, 2),
+            "eval_wall_seconds": round(clock.evaluation, 2),
+            "env_steps_per_second": s.env_steps / max(1e-9, clock.train),
+            "updates_per_env_step": cfg.updates_per_step,
+        },
+        "config": _jsonable(asdict(cfg)),
+        "env_config": _jsonable(asdict(spec.env_cfg)),
+        "run_config": _jsonable(asdict(run)),
+    }
+    boundary_loop = loop if loop.at_episode_boundary else None  # the loop resumes only between episodes
+    save_checkpoint(out / "checkpoint.pt", trainer, boundary_loop, {"curve": curve, "metrics": metrics})
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    with (out / "learning_curve.csv").open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=CURVE_FIELDS)
+        w.writeheader()
+        w.writerows(curve)
+    log.info("wrote %s", out / "metrics.json")
+    return metrics
+
+
+def _progress(spec: SimulationSpec, initial: int) -> Any:
+    if not spec.progress:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=spec.env_steps, initial=initial, unit="step", desc=f"{spec.condition}/{spec.participant}")
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_jsonable(v) for v in x]
+    return x

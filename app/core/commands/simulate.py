@@ -1,0 +1,141 @@
+"""``main.py simulate``: a headless simulated study (issue 3, item 7).
+
+    python main.py simulate --protocol study_protocols/agsa_paper.toml --condition agsa \\
+        --participant expert-medium --env-steps 20000 --seed 0 --out runs/agsa-s0
+
+Trains on the protocol's training maps with a simulated participant, evaluates the
+learning agent alone on the held-out test maps every ``--eval-every`` steps and at the
+end, and writes OUT/metrics.json, OUT/learning_curve.csv and OUT/checkpoint.pt.
+
+``--condition`` is a condition of the protocol (its settings are used) or any name
+in agsa's condition registry (agsa defaults, the protocol's maps).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+from agsa.conditions import condition_names, get_condition
+from agsa.config import AGSAConfig, EnvConfig, RunConfig
+from agsa.errors import UserError
+
+log = logging.getLogger("app.simulate")
+DEFAULT_PROTOCOL = Path("study_protocols/agsa_paper.toml")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--protocol", type=Path, default=DEFAULT_PROTOCOL, help=f"study protocol TOML (default {DEFAULT_PROTOCOL})")
+    p.add_argument("--condition", default="agsa", help="condition name (protocol or registry), default agsa")
+    p.add_argument("--participant", default="expert-medium", help="simulated participant profile")
+    p.add_argument("--env-steps", type=int, required=True, help="environment steps of training")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", type=Path, required=True, help="output folder (created)")
+    p.add_argument("--eval-every", type=int, default=None, help="env steps between test evaluations")
+    p.add_argument("--eval-episodes", type=int, default=None, help="test episodes per intermediate evaluation")
+    p.add_argument("--test-episodes", type=int, default=None,
+                   help="test episodes of the final evaluation and of the participant alone")
+    p.add_argument("--checkpoint-every", type=int, default=None, help="env steps between checkpoints")
+    p.add_argument("--resume", type=Path, default=None, help="continue from this checkpoint.pt")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override an AGSAConfig field, e.g. gating.eval_centred=true (repeatable)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def resolve_configs(protocol_path: Path | None, condition: str) -> tuple[str, AGSAConfig, EnvConfig]:
+    """(registry condition name, AGSAConfig, EnvConfig) for a protocol condition or registry name."""
+    cfg, env_cfg, method = AGSAConfig(), EnvConfig(), condition
+    if protocol_path is not None:
+        if not protocol_path.exists():
+            raise UserError(f"--protocol: file not found: {protocol_path}")
+        try:
+            from app.core.protocol import load_protocol
+        except ImportError:  # study-data layer absent: agsa defaults
+            log.warning("app.core.protocol unavailable; using agsa/config.py defaults")
+        else:
+            proto = load_protocol(protocol_path)
+            env_cfg = proto.env_config()
+            if condition in proto.conditions:
+                pc = proto.condition(condition)
+                method, cfg = pc.method_name, pc.agsa_config()
+    if method not in condition_names():
+        raise UserError(f"--condition: unknown condition '{condition}'; known: {', '.join(condition_names())}")
+    return method, cfg, env_cfg
+
+
+def parse_sets(items: list[str]) -> dict[str, Any]:
+    """['gating.eval_centred=true', 'pref_reward_ratio=0.1'] -> nested override dict."""
+    import tomllib
+
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, raw = item.partition("=")
+        if not sep or not key:
+            raise UserError(f"--set expects KEY=VALUE, got '{item}'")
+        try:
+            value = tomllib.loads(f"v = {raw}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = raw
+        node = out
+        *parents, leaf = key.split(".")
+        for part in parents:
+            node = node.setdefault(part, {})
+        node[leaf] = value
+    return out
+
+
+def run(args: argparse.Namespace) -> int:
+    from agsa.config import with_overrides
+    from agsa.participants import load_profile
+    from agsa.runner import SimulationSpec, run_simulation
+
+    if args.env_steps < 1:
+        raise UserError(f"--env-steps must be at least 1, got {args.env_steps}")
+    load_profile(args.participant.removeprefix("sim:"))  # fail fast on an unknown profile
+    method, cfg, env_cfg = resolve_configs(args.protocol, args.condition)
+    if args.set:
+        cfg = with_overrides(cfg, parse_sets(args.set))
+    run_cfg = RunConfig()
+    changes: dict[str, int] = {}
+    for flag, field_names in (
+        ("eval_every", ("eval_every",)),
+        ("eval_episodes", ("eval_episodes",)),
+        ("test_episodes", ("final_eval_episodes", "participant_episodes")),
+        ("checkpoint_every", ("checkpoint_every",)),
+    ):
+        value = getattr(args, flag)
+        if value is not None:
+            if value < 0:
+                raise UserError(f"--{flag.replace('_', '-')} must be >= 0, got {value}")
+            changes.update(dict.fromkeys(field_names, value))
+    run_cfg = replace(run_cfg, **changes)
+    get_condition(method)
+    spec = SimulationSpec(
+        condition=method,
+        participant=args.participant,
+        env_steps=args.env_steps,
+        seed=args.seed,
+        out_dir=args.out,
+        cfg=cfg,
+        env_cfg=env_cfg,
+        run=run_cfg,
+        progress=not args.no_progress,
+        resume=args.resume,
+    )
+    m = run_simulation(spec)
+    t, te, pa = m["train"], m["test"], m["participant_alone"]
+    print(
+        f"{m['condition']} / {m['participant']} seed {m['seed']}: {m['env_steps']} env steps in {m['wall_seconds']:.0f} s; "
+        f"human steps {t['human_involvement_steps']} (attention {t['human_attention_rate']:.3f}), "
+        f"takeovers {t['takeovers']}, training cost {t['total_safety_cost']:.0f}"
+    )
+    print(
+        f"test ({te['episodes']} episodes): success {te['success_rate']:.2f}, return {te['episodic_return']:.1f}, "
+        f"cost {te['episodic_cost']:.2f}; participant alone: success {pa['success_rate']:.2f}, "
+        f"return {pa['episodic_return']:.1f}"
+    )
+    print(f"results in {args.out}/ (metrics.json, learning_curve.csv, checkpoint.pt)")
+    return 0
