@@ -27,8 +27,10 @@ def main(db: str, hz: float) -> None:
         s.give_consent(True, {})
         s.instructions_done()
         k = 0
-        while s.state != SessionState.CLOSING:
-            if s.state == SessionState.READY:
+        while s.state != SessionState.COMPLETED:
+            if s.state == SessionState.CLOSING and not s.pending_instruments:
+                s.finish()
+            elif s.state == SessionState.READY:
                 plan = s.start_block()
                 for i in range(40):
                     store.add_step(plan.block_id, step_row(i))
@@ -46,7 +48,6 @@ def main(db: str, hz: float) -> None:
                 k += 1
                 ids = sorted({a["answer_id"] for a in store.answers(s.session_id)} - before)
                 print(f"ANSWER {','.join(map(str, ids))} {time.monotonic():.6f}", flush=True)
-        s.finish()
 
 
 if __name__ == "__main__":
