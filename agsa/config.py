@@ -144,6 +144,9 @@ class BaselineConfig:
 
     ensemble_size: int = 5
     """EnsembleDAgger / ThriftyDAgger: number of BC policies in the ensemble."""
+    ensemble_warmup_samples: int = 256
+    """Ensemble gate: until the members have trained on this many participant steps it hands over at every
+    agent step (ThriftyDAgger starts from BC on offline demonstrations; here the participant provides them)."""
     fp_threshold: float = 0.5
     """Failure prediction: the gate asks for a takeover when p(takeover | s, a) exceeds this."""
     fp_recon_weight: float = 1.0

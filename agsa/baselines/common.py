@@ -130,3 +130,36 @@ class DemoBuffer:
         for k in ("obs", "actions", "next_obs", "human", "has_next"):
             getattr(self, k)[:n] = state[k]
         self._pos, self._size = int(state["pos"]), n
+
+
+# -- reading the loop's buffers (agsa/buffers.py) -------------------------------------------------
+def human_demos(buffers: Any, rng: np.random.Generator, batch_size: int) -> DemoBatch | None:
+    """A minibatch of the participant's own steps from D_h (s, a^h, s'); None while D_h is empty."""
+    if len(buffers.d_h) == 0:
+        return None
+    b = buffers.d_h.sample(rng, batch_size)
+    n = len(b.obs)
+    return DemoBatch(
+        torch.as_tensor(b.obs), torch.as_tensor(b.human_actions), torch.as_tensor(b.next_obs),
+        torch.ones(n), torch.ones(n),
+    )
+
+
+def all_transitions(buffers: Any, rng: np.random.Generator, batch_size: int) -> DemoBatch | None:
+    """A uniform minibatch over every executed transition: the agent's (D_l) and the participant's (D_h)."""
+    n_l, n_h = len(buffers.d_l), len(buffers.d_h)
+    if n_l + n_h == 0:
+        return None
+    k_h = int(rng.binomial(batch_size, n_h / (n_l + n_h)))
+    parts: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+    if k_h:
+        h = buffers.d_h.sample(rng, k_h)
+        parts.append((h.obs, h.human_actions, h.next_obs, np.ones(k_h, np.float32)))
+    if batch_size - k_h:
+        a = buffers.d_l.sample(rng, batch_size - k_h)
+        parts.append((a.obs, a.actions, a.next_obs, np.zeros(batch_size - k_h, np.float32)))
+    obs, act, nxt, human = (np.concatenate(x) for x in zip(*parts))
+    return DemoBatch(
+        torch.as_tensor(obs), torch.as_tensor(act), torch.as_tensor(nxt), torch.as_tensor(human),
+        torch.ones(batch_size),
+    )

@@ -12,16 +12,15 @@
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 import torch
 from torch import nn
 from torch.nn import functional as F
 
-from agsa.baselines.common import DemoBuffer, adamw, as_batch, init_module, mlp, seed_torch
-from agsa.baselines.imitation import ImitationStats
-from agsa.buffers import RingBuffer
+from agsa.baselines.common import DemoBatch, adamw, all_transitions, as_batch, human_demos, mlp
+from agsa.baselines.imitation import bc_loss
 from agsa.config import LearnerConfig
 from agsa.gating import GateDecision
 from agsa.nets import clone_state
@@ -67,70 +66,47 @@ class FailurePredictionGate:
 
 
 class FailurePredictionGateLearner:
-    """Training side: BCE of the classifier on the participant's observed takeover decisions."""
+    """Training side: BCE of the classifier on the participant's takeover decisions in D_t.
 
-    def __init__(self, obs_dim: int, act_dim: int, cfg: LearnerConfig, seed: int) -> None:
+    The loop writes D_t (``buffers.d_t``: obs, the agent's proposed action, label) at every agent
+    step of a condition with ``labels_takeovers``, asking ``participant.wants_takeover``.
+    """
+
+    def __init__(self, obs_dim: int, act_dim: int, cfg: LearnerConfig) -> None:
         self.cfg = cfg
         self.model = FailureClassifier(obs_dim, act_dim, cfg.hidden)
-        init_module(self.model, seed_torch(seed))
         self.opt = adamw(self.model, cfg.lr, cfg.weight_decay)
-        self.labels = RingBuffer(
-            {"obs": ((obs_dim,), np.float32), "actions": ((act_dim,), np.float32), "label": ((), np.float32)},
-            cfg.buffer_size,
-            LabelBatch,
-        )
-        self._positives = 0
 
-    def __len__(self) -> int:
-        return len(self.labels)
-
-    def add_label(self, obs: np.ndarray, agent_action: np.ndarray, takeover: bool) -> None:
-        """One observed decision of the participant on the agent's proposed action (thread-safe)."""
-        self.labels.append(obs=obs, actions=agent_action, label=float(takeover))
-        self._positives += int(takeover)
-
-    def update(self, rng: np.random.Generator) -> dict[str, float]:
-        """One BCE step; positives are re-weighted by the class ratio seen so far (takeovers are rarer)."""
-        n = len(self.labels)
-        if n == 0:
-            return {}
-        batch = self.labels.sample(rng, self.cfg.batch_size)
-        pos = min(self._positives, n)
-        pos_weight = torch.tensor((n - pos) / pos if 0 < pos < n else 1.0)
-        logits = self.model(torch.from_numpy(batch.obs), torch.from_numpy(batch.actions))
-        loss = F.binary_cross_entropy_with_logits(logits, torch.from_numpy(batch.label), pos_weight=pos_weight)
+    def update_batch(self, obs: torch.Tensor, actions: torch.Tensor, labels: torch.Tensor) -> dict[str, float]:
+        """One BCE step. Positives are re-weighted by the batch's class ratio: takeovers are the rare class."""
+        pos = float(labels.sum())
+        neg = float(len(labels)) - pos
+        pos_weight = torch.tensor(neg / pos if pos > 0 and neg > 0 else 1.0)
+        logits = self.model(obs, actions)
+        loss = F.binary_cross_entropy_with_logits(logits, labels, pos_weight=pos_weight)
         self.opt.zero_grad()
         loss.backward()
         self.opt.step()
-        return {"fp_gate_loss": float(loss.item()), "fp_label_rate": pos / n}
+        acc = float(((logits > 0).float() == labels).float().mean())
+        return {"fp_gate_loss": float(loss.item()), "fp_gate_accuracy": acc, "fp_label_rate": pos / len(labels)}
+
+    def update(self, buffers: Any, reward_model: Any, rng: np.random.Generator) -> dict[str, float]:
+        d_t = buffers.d_t
+        if len(d_t) < self.cfg.learning_starts:
+            return {}
+        b = d_t.sample(rng, self.cfg.batch_size)
+        t = torch.as_tensor
+        return self.update_batch(t(b.obs), t(b.actions), t(b.labels))
 
     def publish(self) -> dict[str, Any]:
         return {"classifier": clone_state(self.model)}
 
     def state_dict(self) -> dict[str, Any]:
-        return {
-            "model": self.model.state_dict(),
-            "opt": self.opt.state_dict(),
-            "labels": self.labels.state_dict(),
-            "positives": self._positives,
-        }
+        return {"model": self.model.state_dict(), "opt": self.opt.state_dict()}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.model.load_state_dict(state["model"])
         self.opt.load_state_dict(state["opt"])
-        self.labels.load_state_dict(state["labels"])
-        self._positives = int(state["positives"])
-
-
-class LabelBatch(NamedTuple):
-    """A minibatch of the participant's takeover decisions."""
-
-    obs: np.ndarray
-    """(B, obs_dim)"""
-    actions: np.ndarray
-    """(B, act_dim) the agent's proposed action the participant judged."""
-    label: np.ndarray
-    """(B,) 1.0 where the participant took over."""
 
 
 class ReconstructionPolicy(nn.Module):
@@ -152,40 +128,45 @@ class ReconstructionPolicy(nn.Module):
 class ReconstructionImitationLearner:
     """Imitation of participant actions + ``recon_weight`` * next-state reconstruction on all transitions."""
 
-    def __init__(
-        self, obs_dim: int, act_dim: int, cfg: LearnerConfig, latent: int, recon_weight: float, seed: int
-    ) -> None:
+    def __init__(self, obs_dim: int, act_dim: int, cfg: LearnerConfig, latent: int, recon_weight: float) -> None:
         self.cfg = cfg
         self.recon_weight = float(recon_weight)
         self.policy = ReconstructionPolicy(obs_dim, act_dim, cfg.hidden, latent)
-        init_module(self.policy, seed_torch(seed))
         self.opt = adamw(self.policy, cfg.lr, cfg.weight_decay)
-        self.buffer = DemoBuffer(obs_dim, act_dim, cfg.buffer_size)
-        self.rng = np.random.default_rng(seed)
 
-    def add(self, obs: np.ndarray, action: np.ndarray, next_obs: np.ndarray | None = None, human: bool = True) -> None:
-        self.buffer.add(obs, action, next_obs, human)
-
-    def update(self) -> ImitationStats | None:
-        demo = self.buffer.sample(self.cfg.batch_size, self.rng, only_human=True)
-        allb = self.buffer.sample(self.cfg.batch_size, self.rng)
-        if allb is None:
-            return None
+    def update_batch(self, demos: DemoBatch | None, transitions: DemoBatch) -> dict[str, float]:
+        """One step of BC on ``demos`` (if any) plus reconstruction on ``transitions``."""
         loss = torch.zeros(())
-        bc = 0.0
-        if demo is not None:
-            bc_loss = ((self.policy(demo.obs) - demo.actions) ** 2).sum(-1).mean()
-            loss = loss + bc_loss
-            bc = float(bc_loss.item())
-        # Reconstruction only where a real successor exists (the last step of an episode has none).
-        err = ((self.policy.predict_next(allb.obs, allb.actions) - allb.next_obs) ** 2).mean(-1)
-        recon = (err * allb.has_next).sum() / allb.has_next.sum().clamp(min=1.0)
+        stats: dict[str, float] = {}
+        if demos is not None:
+            bc = bc_loss(self.policy, demos)
+            loss = loss + bc
+            stats["bc_loss"] = float(bc.item())
+        # Reconstruction only where a real successor exists.
+        err = ((self.policy.predict_next(transitions.obs, transitions.actions) - transitions.next_obs) ** 2).mean(-1)
+        recon = (err * transitions.has_next).sum() / transitions.has_next.sum().clamp(min=1.0)
         loss = loss + self.recon_weight * recon
         self.opt.zero_grad()
         loss.backward()
         self.opt.step()
-        return ImitationStats(bc, float(recon.item()), samples=self.buffer.count_human())
+        stats["recon_loss"] = float(recon.item())
+        return stats
 
-    @torch.no_grad()
-    def act(self, obs: np.ndarray) -> np.ndarray:
-        return self.policy(as_batch(obs))[0].numpy().astype(np.float32)
+    def update_from_buffers(self, buffers: Any, reward_source: Any, reward_model: Any, rng: np.random.Generator) -> dict[str, float]:
+        transitions = all_transitions(buffers, rng, self.cfg.batch_size)
+        if transitions is None:
+            return {}
+        return self.update_batch(human_demos(buffers, rng, self.cfg.batch_size), transitions)
+
+    def update(self, *batch: torch.Tensor) -> dict[str, float]:
+        raise TypeError("ReconstructionImitationLearner trains through update_from_buffers")
+
+    def publish(self) -> dict[str, Any]:
+        return {"policy": clone_state(self.policy)}
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"policy": self.policy.state_dict(), "opt": self.opt.state_dict()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.policy.load_state_dict(state["policy"])
+        self.opt.load_state_dict(state["opt"])

@@ -11,22 +11,23 @@ a_n the agent's ("novice") proposed action, I = 1 on takeover steps, stop_td = 1
 here] and B = ``pvp_q_bound`` (1). The environment reward is never used. The reference code writes
 the proxy terms as ``mean(I * mse_loss(...))`` with the MSE already averaged over the batch; we use
 the per-sample form of the paper's objective, E[I * (Q - B)^2]. Transitions at takeover steps go to
-a separate buffer and each batch draws half from each (``use_balance_sample``), as the reference does.
+a separate buffer and each batch draws half from each (``use_balance_sample``), as the reference does:
+here D_l holds the agent's transitions and D_h the takeover steps (with the agent's proposals).
 The actor maximises Q_1(s, pi(s)) every ``policy_delay`` critic steps, as in TD3.
 """
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Sequence
-from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 import torch
 
-from agsa.baselines.common import adamw, as_batch, init_module, seed_torch
+from agsa.baselines.common import adamw
 from agsa.config import BaselineConfig, LearnerConfig
-from agsa.nets import DeterministicActor, TwinCritic, soft_update
+from agsa.nets import DeterministicActor, TwinCritic, clone_state, soft_update
 
 
 def pvp_flags(controllers: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
@@ -77,133 +78,75 @@ def pvp_critic_loss(
     return total
 
 
-class PVPBuffer:
-    """Ring buffer of PVP transitions (numpy), sampled into a ``PVPBatch``."""
-
-    def __init__(self, obs_dim: int, act_dim: int, capacity: int) -> None:
-        self.capacity = int(capacity)
-        self.obs = np.zeros((capacity, obs_dim), np.float32)
-        self.next_obs = np.zeros((capacity, obs_dim), np.float32)
-        self.a_b = np.zeros((capacity, act_dim), np.float32)
-        self.a_n = np.zeros((capacity, act_dim), np.float32)
-        self.done = np.zeros(capacity, np.float32)
-        self.intervention = np.zeros(capacity, np.float32)
-        self.stop_td = np.zeros(capacity, np.float32)
-        self._pos = 0
-        self._size = 0
-
-    def __len__(self) -> int:
-        return self._size
-
-    def add(
-        self,
-        obs: np.ndarray,
-        a_b: np.ndarray,
-        a_n: np.ndarray,
-        next_obs: np.ndarray,
-        done: bool,
-        intervention: bool,
-        start: bool,
-    ) -> None:
-        i = self._pos
-        self.obs[i], self.a_b[i], self.a_n[i], self.next_obs[i] = obs, a_b, a_n, next_obs
-        self.done[i], self.intervention[i], self.stop_td[i] = float(done), float(intervention), 1.0 - float(start)
-        self._pos = (i + 1) % self.capacity
-        self._size = min(self._size + 1, self.capacity)
-
-    def sample_idx(self, n: int, rng: np.random.Generator) -> np.ndarray:
-        return rng.integers(0, self._size, size=n)
-
-    def take(self, idx: np.ndarray) -> PVPBatch:
-        t = torch.from_numpy
-        return PVPBatch(
-            t(self.obs[idx]), t(self.a_b[idx]), t(self.a_n[idx]), t(self.next_obs[idx]),
-            t(self.done[idx]), t(self.intervention[idx]), t(self.stop_td[idx]),
-        )
-
-
 def concat(a: PVPBatch, b: PVPBatch) -> PVPBatch:
     return PVPBatch(*(torch.cat([x, y], dim=0) for x, y in zip(a, b)))
 
 
-@dataclass(frozen=True)
-class PVPStats:
-    critic_loss: float
-    actor_loss: float | None
-    q_behavior: float
-    """Mean Q_1 of the executed actions in the batch."""
-    q_novice: float
-    """Mean Q_1 of the agent's proposed actions in the batch."""
+def agent_part(d_l_batch: Any) -> PVPBatch:
+    """D_l transitions as PVP samples: a_n = a_b, I = 0.
+
+    D_l marks the transition before a takeover with r_pi = -1 and done = 1 (AGSA ends the learner's
+    trajectory there). PVP bootstraps through it, and the env cannot have terminated at a state
+    where a takeover then started, so done is kept only where r_pi = 0.
+    """
+    t = torch.as_tensor
+    n = len(d_l_batch.obs)
+    done = t(d_l_batch.dones) * (t(d_l_batch.rewards) == 0).float()
+    act = t(d_l_batch.actions)
+    return PVPBatch(t(d_l_batch.obs), act, act, t(d_l_batch.next_obs), done, torch.zeros(n), torch.ones(n))
+
+
+def human_part(d_h_batch: Any) -> PVPBatch:
+    """D_h transitions as PVP samples: a_b = a_h, a_n = the agent's proposal, I = 1, no TD at starts."""
+    t = torch.as_tensor
+    n = len(d_h_batch.obs)
+    return PVPBatch(
+        t(d_h_batch.obs), t(d_h_batch.human_actions), t(d_h_batch.agent_actions), t(d_h_batch.next_obs),
+        t(d_h_batch.dones), torch.ones(n), 1.0 - t(d_h_batch.starts),
+    )
 
 
 class PVPLearner:
-    """TD3 trained with the PVP critic loss on a takeover buffer and an agent buffer."""
+    """Training side: TD3 with the PVP critic loss; actor weights published as TD3Policy loads them."""
 
     def __init__(
-        self, obs_dim: int, act_dim: int, cfg: LearnerConfig, bcfg: BaselineConfig, seed: int
+        self, obs_dim: int, act_dim: int, cfg: LearnerConfig, bcfg: BaselineConfig, generator: torch.Generator
     ) -> None:
         self.cfg, self.bcfg = cfg, bcfg
-        gen = seed_torch(seed)
+        self.generator = generator
         self.actor = DeterministicActor(obs_dim, act_dim, cfg.hidden)
         self.critic = TwinCritic(obs_dim, act_dim, cfg.hidden)
-        init_module(self.actor, gen)
-        init_module(self.critic, gen)
-        self.actor_target = DeterministicActor(obs_dim, act_dim, cfg.hidden)
-        self.critic_target = TwinCritic(obs_dim, act_dim, cfg.hidden)
-        self.actor_target.load_state_dict(self.actor.state_dict())
-        self.critic_target.load_state_dict(self.critic.state_dict())
+        self.actor_target = copy.deepcopy(self.actor)
+        self.critic_target = copy.deepcopy(self.critic)
         self.actor_opt = adamw(self.actor, cfg.lr, cfg.weight_decay)
         self.critic_opt = adamw(self.critic, cfg.lr, cfg.weight_decay)
-        self.human_buffer = PVPBuffer(obs_dim, act_dim, cfg.buffer_size)
-        self.agent_buffer = PVPBuffer(obs_dim, act_dim, cfg.buffer_size)
-        self.rng = np.random.default_rng(seed)
-        self.gen = gen
         self.n_updates = 0
-        self.act_dim = act_dim
 
-    # -- data -----------------------------------------------------------------------------
-    def add(
-        self,
-        obs: np.ndarray,
-        action_behavior: np.ndarray,
-        action_novice: np.ndarray,
-        next_obs: np.ndarray,
-        done: bool,
-        intervention: bool,
-        intervention_start: bool,
-    ) -> None:
-        """Route a transition to the takeover buffer (takeover or its start) or the agent buffer."""
-        buf = self.human_buffer if (intervention or intervention_start) else self.agent_buffer
-        buf.add(obs, action_behavior, action_novice, next_obs, done, intervention, intervention_start)
-
-    def _sample(self) -> PVPBatch | None:
+    def sample(self, buffers: Any, rng: np.random.Generator) -> PVPBatch | None:
+        """Half agent (D_l), half takeover (D_h) samples when both exist (pvp_td3.py's balance sample)."""
         n = self.cfg.batch_size
-        h, a = self.human_buffer, self.agent_buffer
-        if len(h) + len(a) < max(self.cfg.learning_starts, 1):
+        n_l, n_h = len(buffers.d_l), len(buffers.d_h)
+        if n_l + n_h < max(1, self.cfg.learning_starts):
             return None
-        if self.bcfg.pvp_balanced_sampling and len(h) and len(a):
-            return concat(a.take(a.sample_idx(n // 2, self.rng)), h.take(h.sample_idx(n - n // 2, self.rng)))
-        # Without balancing, one pooled uniform sample.
-        pool = [(buf, buf.sample_idx(k, self.rng)) for buf, k in self._split(n) if k]
-        batches = [buf.take(idx) for buf, idx in pool]
-        out = batches[0]
-        for b in batches[1:]:
-            out = concat(out, b)
-        return out
+        if n_l and n_h:
+            k_h = n // 2 if self.bcfg.pvp_balanced_sampling else int(rng.binomial(n, n_h / (n_l + n_h)))
+            k_h = min(max(k_h, 1), n - 1)
+            return concat(agent_part(buffers.d_l.sample(rng, n - k_h)), human_part(buffers.d_h.sample(rng, k_h)))
+        if n_h:
+            return human_part(buffers.d_h.sample(rng, n))
+        return agent_part(buffers.d_l.sample(rng, n))
 
-    def _split(self, n: int) -> list[tuple[PVPBuffer, int]]:
-        h, a = self.human_buffer, self.agent_buffer
-        k_h = int(self.rng.binomial(n, len(h) / (len(h) + len(a))))
-        return [(h, k_h), (a, n - k_h)]
+    def update_from_buffers(self, buffers: Any, reward_source: Any, reward_model: Any, rng: np.random.Generator) -> dict[str, float]:
+        batch = self.sample(buffers, rng)
+        return {} if batch is None else self.update_batch(batch)
 
-    # -- learning ---------------------------------------------------------------------------
-    def update(self) -> PVPStats | None:
-        batch = self._sample()
-        if batch is None:
-            return None
+    def update(self, *batch: torch.Tensor) -> dict[str, float]:
+        raise TypeError("PVPLearner trains on D_l and D_h through update_from_buffers")
+
+    def update_batch(self, batch: PVPBatch) -> dict[str, float]:
         cfg = self.cfg
         with torch.no_grad():
-            noise = (torch.randn(batch.action_behavior.shape, generator=self.gen) * cfg.target_noise).clamp(
+            noise = (torch.randn(batch.action_behavior.shape, generator=self.generator) * cfg.target_noise).clamp(
                 -cfg.noise_clip, cfg.noise_clip
             )
             next_a = (self.actor_target(batch.next_obs) + noise).clamp(-1.0, 1.0)
@@ -216,24 +159,37 @@ class PVPLearner:
         self.critic_opt.zero_grad()
         critic_loss.backward()
         self.critic_opt.step()
+        stats = {
+            "pvp_critic_loss": float(critic_loss.item()),
+            "q_behavior": float(qb[0].detach().mean()),
+            "q_novice": float(qn[0].detach().mean()),
+        }
         self.n_updates += 1
-        actor_loss = None
         if self.n_updates % cfg.policy_delay == 0:
-            loss = -self.critic(batch.obs, self.actor(batch.obs))[0].mean()
+            actor_loss = -self.critic(batch.obs, self.actor(batch.obs))[0].mean()
             self.actor_opt.zero_grad()
-            loss.backward()
+            actor_loss.backward()
             self.actor_opt.step()
-            actor_loss = float(loss.item())
             soft_update(self.critic_target, self.critic, cfg.tau)
             soft_update(self.actor_target, self.actor, cfg.tau)
-        return PVPStats(
-            float(critic_loss.item()), actor_loss, float(qb[0].detach().mean()), float(qn[0].detach().mean())
-        )
+            stats["actor_loss"] = float(actor_loss.item())
+        return stats
 
-    # -- acting -------------------------------------------------------------------------------
-    @torch.no_grad()
-    def act(self, obs: np.ndarray, explore: bool = False) -> np.ndarray:
-        a = self.actor(as_batch(obs))[0].numpy()
-        if explore and self.cfg.exploration_noise > 0:
-            a = a + self.rng.normal(0.0, self.cfg.exploration_noise, size=a.shape)
-        return np.clip(a, -1.0, 1.0).astype(np.float32)
+    def publish(self) -> dict[str, Any]:
+        return {"actor": clone_state(self.actor)}
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "actor": self.actor.state_dict(),
+            "critic": self.critic.state_dict(),
+            "actor_target": self.actor_target.state_dict(),
+            "critic_target": self.critic_target.state_dict(),
+            "actor_opt": self.actor_opt.state_dict(),
+            "critic_opt": self.critic_opt.state_dict(),
+            "n_updates": self.n_updates,
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        for k in ("actor", "critic", "actor_target", "critic_target", "actor_opt", "critic_opt"):
+            getattr(self, k).load_state_dict(state[k])
+        self.n_updates = int(state["n_updates"])

@@ -1,10 +1,15 @@
 """RLIF (Luo et al. 2024): off-policy RL with the participant's interventions as the only reward.
 
 Reward -1 on the transition before a participant's takeover, 0 on every other transition; the
-environment reward is never used. As in RLIF (Algorithm 1 there, and pd-perry/RLIF), every executed
-transition enters the learner's buffer, the participant's own included (reward 0); set
-``rlif_train_on_human = False`` to keep only the agent's. The -1 transition is not terminal: the
-episode goes on under the participant, and the learner bootstraps through it.
+environment reward is never used. The -1 transition is not terminal: the episode goes on under the
+participant and the learner bootstraps through it (pd-perry/RLIF ``train_rlif_main.py`` inserts it
+with the step's own env mask). The reference also trains on expert data with reward 0 (its offline
+dataset, half of each batch); with no offline data here, the participant's own transitions (D_h)
+play that part, reward 0 (``rlif_train_on_human``; False keeps only the agent's).
+
+In the loop, D_l already holds the agent's transitions with r = -1 before a takeover (AGSA's Eq. 4
+and RLIF's rule coincide for a human-gated takeover); ``RLIFLearner`` only undoes D_l's done = 1 on
+those transitions and mixes in D_h.
 
 The streaming labeller holds each transition until the next step's controller is known, because
 whether (s_t, a_t, s_{t+1}) earns -1 depends on who drives at t+1.
@@ -14,8 +19,13 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+import torch
+
+from agsa.config import BaselineConfig, LearnerConfig
+from agsa.learners.td3 import TD3
 
 
 def rlif_rewards(controllers: Sequence[str]) -> np.ndarray:
@@ -70,3 +80,48 @@ class RLIFLabeler:
             return []
         reward = -1.0 if (not human and next_is_human) else 0.0
         return [RLIFTransition(obs, act, reward, nxt, term, human)]
+
+
+class RLIFLearner:
+    """Training side: TD3 on the agent's transitions (r in {-1, 0}) and the participant's (r = 0)."""
+
+    def __init__(
+        self, obs_dim: int, act_dim: int, cfg: LearnerConfig, bcfg: BaselineConfig, generator: torch.Generator
+    ) -> None:
+        self.cfg = cfg
+        self.train_on_human = bcfg.rlif_train_on_human
+        self.td3 = TD3(obs_dim, act_dim, cfg, generator)
+
+    def sample(self, buffers: Any, rng: np.random.Generator) -> tuple[torch.Tensor, ...] | None:
+        """(obs, actions, rewards, next_obs, dones) uniformly over the transitions RLIF trains on."""
+        n = self.cfg.batch_size
+        n_l = len(buffers.d_l)
+        n_h = len(buffers.d_h) if self.train_on_human else 0
+        if n_l + n_h < max(1, self.cfg.learning_starts):
+            return None
+        k_h = int(rng.binomial(n, n_h / (n_l + n_h)))
+        parts = []
+        if n - k_h:
+            b = buffers.d_l.sample(rng, n - k_h)
+            # r = -1 marks the transition before a takeover; there the env did not terminate.
+            parts.append((b.obs, b.actions, b.rewards, b.next_obs, b.dones * (b.rewards == 0)))
+        if k_h:
+            h = buffers.d_h.sample(rng, k_h)
+            parts.append((h.obs, h.human_actions, np.zeros(k_h, np.float32), h.next_obs, h.dones))
+        return tuple(torch.as_tensor(np.concatenate(x).astype(np.float32)) for x in zip(*parts))
+
+    def update_from_buffers(self, buffers: Any, reward_source: Any, reward_model: Any, rng: np.random.Generator) -> dict[str, float]:
+        batch = self.sample(buffers, rng)
+        return {} if batch is None else self.td3.update(*batch)
+
+    def update(self, *batch: torch.Tensor) -> dict[str, float]:
+        return self.td3.update(*batch)
+
+    def publish(self) -> dict[str, Any]:
+        return self.td3.publish()
+
+    def state_dict(self) -> dict[str, Any]:
+        return self.td3.state_dict()
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.td3.load_state_dict(state)

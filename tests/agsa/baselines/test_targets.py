@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from agsa.baselines.pvp import PVPLearner, pvp_critic_loss, pvp_flags, pvp_td_target
+from agsa.baselines.pvp import PVPBatch, PVPLearner, pvp_critic_loss, pvp_flags, pvp_td_target
 from agsa.baselines.rlif import RLIFLabeler, rlif_rewards
 from agsa.config import BaselineConfig, LearnerConfig
 
@@ -60,23 +60,25 @@ def test_pvp_learner_separates_participant_and_agent_actions():
     torch.manual_seed(0)
     rng = np.random.default_rng(0)
     cfg = LearnerConfig(hidden=(32, 32), batch_size=64, learning_starts=1, lr=1e-3)
-    learner = PVPLearner(4, 2, cfg, BaselineConfig(), seed=0)
-    for _ in range(200):
-        s, s2 = rng.normal(size=4).astype(np.float32), rng.normal(size=4).astype(np.float32)
-        a_h = np.array([0.5, 0.5], np.float32)
-        a_n = np.array([-0.5, -0.5], np.float32)
-        learner.add(s, a_h, a_n, s2, done=False, intervention=True, intervention_start=False)
-        learner.add(s, a_n, a_n, s2, done=False, intervention=False, intervention_start=False)
+    learner = PVPLearner(4, 2, cfg, BaselineConfig(), torch.Generator().manual_seed(0))
+    n = 64
+    a_h, a_n = torch.full((n, 2), 0.5), torch.full((n, 2), -0.5)
     for _ in range(300):
-        stats = learner.update()
-    assert stats is not None
+        s = torch.from_numpy(rng.normal(size=(n, 4)).astype(np.float32))
+        s2 = torch.from_numpy(rng.normal(size=(n, 4)).astype(np.float32))
+        human = torch.arange(n) % 2 == 0  # half takeover steps, half agent steps (balanced batch)
+        a_b = torch.where(human[:, None], a_h, a_n)
+        batch = PVPBatch(s, a_b, a_n, s2, torch.zeros(n), human.float(), torch.ones(n))
+        stats = learner.update_batch(batch)
+    assert stats["q_behavior"] > stats["q_novice"]
     s = torch.from_numpy(rng.normal(size=(32, 4)).astype(np.float32))
     with torch.no_grad():
         q_h = learner.critic(s, torch.full((32, 2), 0.5))[0].mean().item()
         q_n = learner.critic(s, torch.full((32, 2), -0.5))[0].mean().item()
     assert q_h > 0.5 and q_n < -0.5
     # The actor follows the critic towards the participant's action.
-    assert np.all(learner.act(s[0].numpy()) > 0.0)
+    with torch.no_grad():
+        assert torch.all(learner.actor(s) > 0.0)
 
 
 def test_rlif_rewards_minus_one_on_the_transition_before_each_takeover():
