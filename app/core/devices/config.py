@@ -85,36 +85,43 @@ class KeyboardConfig:
 
 @dataclass(frozen=True)
 class LatencyConfig:
-    """Remote-operation effects injected between the participant's input and its effect (paper §4.2)."""
+    """Remote-operation effects injected between the participant's input and its effect (paper §4.2).
 
-    distribution: Literal["none", "fixed", "uniform", "normal", "lognormal"] = "none"
+    Field names match the protocol's `[latency]` section, so the session builds it as
+    `LatencyConfig(**protocol.latency.model_dump(), speedup=protocol.environment.speedup)`.
+    """
+
+    distribution: Literal["none", "constant", "uniform", "normal", "lognormal"] = "none"
     """How each input's delay is drawn; "none" passes input through undelayed."""
-    fixed_ms: float = 0.0
-    """Delay for "fixed"."""
-    low_ms: float = 0.0
-    """Lower bound for "uniform"."""
-    high_ms: float = 0.0
-    """Upper bound for "uniform"."""
     mean_ms: float = 0.0
-    """Mean for "normal"; for "lognormal" the mean of the delay itself (not of its log)."""
+    """constant: the delay; normal: its mean; lognormal: the mean of the delay itself (not of its log)."""
     std_ms: float = 0.0
-    """Standard deviation for "normal" and "lognormal" (of the delay itself)."""
-    max_ms: float = 2000.0
-    """Every drawn delay is clipped into [0, max_ms] so a tail draw cannot freeze control."""
+    """normal and lognormal: standard deviation of the delay."""
+    min_ms: float = 0.0
+    """uniform: lower bound; normal/lognormal: draws are truncated below at this value."""
+    max_ms: float = 0.0
+    """uniform: upper bound; normal/lognormal: truncated above (0 = only the cap_ms limit)."""
+    cap_ms: float = 5000.0
+    """No delay ever exceeds this, so a tail draw cannot freeze control (the protocol's limit)."""
     speedup: float = 1.0
     """Simulation speed-up factor: control steps run this many times faster than real time."""
 
     def __post_init__(self) -> None:
-        where = "devices.latency"
-        for name in ("fixed_ms", "low_ms", "high_ms", "mean_ms", "std_ms", "max_ms"):
+        where = "latency"
+        for name in ("mean_ms", "std_ms", "min_ms", "max_ms", "cap_ms"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"{where}.{name} must be >= 0, got {getattr(self, name)}")
-        if self.distribution == "uniform" and self.high_ms < self.low_ms:
-            raise ConfigError(f"{where}.high_ms ({self.high_ms}) must be >= low_ms ({self.low_ms})")
+        if self.distribution == "uniform" and self.max_ms < self.min_ms:
+            raise ConfigError(f"{where}.max_ms ({self.max_ms}) must be >= min_ms ({self.min_ms})")
         if self.distribution == "lognormal" and self.mean_ms <= 0:
             raise ConfigError(f"{where}.mean_ms must be > 0 for a lognormal delay, got {self.mean_ms}")
-        if not 0.1 <= self.speedup <= 20.0:
-            raise ConfigError(f"{where}.speedup must be in [0.1, 20], got {self.speedup}")
+        if not 0.0 < self.speedup <= 20.0:
+            raise ConfigError(f"environment.speedup must be in (0, 20], got {self.speedup}")
+
+    @property
+    def upper_ms(self) -> float:
+        """Upper truncation bound actually applied."""
+        return min(self.max_ms, self.cap_ms) if self.max_ms > 0 else self.cap_ms
 
 
 def _check_type(value: Any, hint: Any, where: str) -> Any:
