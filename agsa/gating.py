@@ -164,25 +164,29 @@ class ValueGateLearner:
             r = r + cfg.pref_reward_ratio * r_psi_sum
         return r
 
+    @torch.no_grad()
+    def td_target(self, batch: GateBatch, reward_model: RewardModel) -> torch.Tensor:
+        """y = r_g + gamma**k (1 - done) Q_targ(s', a'), shape (B,)."""
+        next_obs = torch.as_tensor(batch.next_obs)
+        a_g = torch.as_tensor(batch.gate_actions)
+        r_g = self.gate_rewards(batch, reward_model)
+        # Double DQN: the online net picks a', the target net values it. After a takeover
+        # a' = 0 is forced (no new takeover right after one ends).
+        a_next = self.q(next_obs).argmax(dim=1)
+        a_next = torch.where(a_g == 1, torch.zeros_like(a_next), a_next)
+        q_next = self.q_target(next_obs).gather(1, a_next[:, None]).squeeze(1)
+        discount = torch.as_tensor(self.cfg.gating.gamma) ** torch.as_tensor(batch.steps)  # SMDP: gamma**k
+        return r_g + discount * (1.0 - torch.as_tensor(batch.dones)) * q_next
+
     def update(self, buffers: Any, reward_model: RewardModel, rng: np.random.Generator) -> dict[str, float]:
         d_g: RingBuffer = buffers.d_g
         g = self.cfg.gating
         if len(d_g) < g.learning_starts:
             return {}
         batch: GateBatch = d_g.sample(rng, g.batch_size)
-        obs = torch.as_tensor(batch.obs)
-        next_obs = torch.as_tensor(batch.next_obs)
         a_g = torch.as_tensor(batch.gate_actions)
-        r_g = self.gate_rewards(batch, reward_model)
-        with torch.no_grad():
-            # Double DQN: the online net picks a', the target net values it. After a takeover
-            # a' = 0 is forced (no new takeover right after one ends).
-            a_next = self.q(next_obs).argmax(dim=1)
-            a_next = torch.where(a_g == 1, torch.zeros_like(a_next), a_next)
-            q_next = self.q_target(next_obs).gather(1, a_next[:, None]).squeeze(1)
-            discount = torch.as_tensor(g.gamma) ** torch.as_tensor(batch.steps)  # SMDP: gamma**k
-            target = r_g + discount * (1.0 - torch.as_tensor(batch.dones)) * q_next
-        q_taken = self.q(obs).gather(1, a_g[:, None]).squeeze(1)
+        target = self.td_target(batch, reward_model)
+        q_taken = self.q(torch.as_tensor(batch.obs)).gather(1, a_g[:, None]).squeeze(1)
         loss = F.mse_loss(q_taken, target)
         self.optimizer.zero_grad()
         loss.backward()

@@ -192,6 +192,7 @@ class InteractionLoop:
         self.agents = agents
         self.buffers = buffers
         self.condition = get_condition(condition) if isinstance(condition, str) else condition
+        cfg = self.condition.config(cfg)  # the condition's switches (idempotent if already applied)
         self.cfg = cfg
         self.participant = participant
         self.T = cfg.takeover_steps

@@ -55,6 +55,7 @@ class Trainer:
     """Networks, optimizers and buffers of one run, for one condition."""
 
     def __init__(self, obs_dim: int, act_dim: int, cfg: AGSAConfig, condition: Condition, seed: int) -> None:
+        cfg = condition.config(cfg)  # the condition's switches (idempotent if already applied)
         self.cfg, self.condition = cfg, condition
         self.obs_dim, self.act_dim = obs_dim, act_dim
         ss = np.random.SeedSequence([seed, 3])  # distinct from the loop's streams
