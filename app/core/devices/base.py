@@ -17,6 +17,7 @@ session polls.
 
 from __future__ import annotations
 
+import logging
 import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterable
@@ -25,6 +26,8 @@ from enum import StrEnum
 from typing import Any
 
 from psygnal import Signal
+
+log = logging.getLogger(__name__)
 
 Clock = Callable[[], float]
 """A monotonic clock in seconds; `time.monotonic` unless a test injects one."""
@@ -181,6 +184,8 @@ class InputDevice(ABC):
         if new is old:
             return
         self._state = new
+        # Every change is logged (the study database gets it too, through the event recorder).
+        log.info("%s %s: %s -> %s %s", self.kind, self.device_id, old.value, new.value, reason)
         if new is ConnectionState.CONNECTED:
             self.sig_connected.emit(self.device_id)
         elif old is ConnectionState.CONNECTED:

@@ -16,6 +16,7 @@ from datetime import UTC, datetime
 from typing import Any, Protocol
 
 from app.core.devices.base import Clock, DeviceInfo, InputDevice
+from app.core.devices.mapping import Calibration
 from app.core.devices.monitor import DeviceMonitor
 
 EVENT_KINDS: frozenset[str] = frozenset(
@@ -134,6 +135,10 @@ class DeviceEventRecorder:
         )
         if device.connected:  # attached after start(): record the state it is already in
             self._on_connected(device)
+
+    def record_calibration_saved(self, info: DeviceInfo, path: str, cal: Calibration) -> DeviceEvent:
+        """The wizard's result was saved: file, measured ranges and warnings."""
+        return self.record("calibration_saved", info, {"file": path, **asdict(cal)})
 
     def attach_monitor(self, monitor: DeviceMonitor) -> None:
         """Record pauses and resumes caused by hot-plug."""

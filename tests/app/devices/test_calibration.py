@@ -115,3 +115,25 @@ def test_no_brake_pedal_can_be_skipped_and_store_round_trip(tmp_path):
     path.write_text("{not json")
     with pytest.raises(ConfigError, match="unreadable calibration file"):
         store.load(cal.guid, cal.name)
+
+
+def test_saved_calibration_is_recorded_as_an_event(tmp_path):
+    from app.core.devices.base import DeviceInfo
+    from app.core.devices.events import DeviceEventRecorder, ListSink
+
+    wiz = CalibrationWizard("g2", "Pad", buttons=())
+    wiz.feed(r())
+    wiz.next()
+    wiz.feed(r(steer=0.9))
+    wiz.next()
+    wiz.feed(r(steer=-0.9))
+    wiz.next()
+    wiz.skip()  # no pedals
+    cal = wiz.result()
+    path = CalibrationStore(tmp_path).save(cal)
+    sink = ListSink()
+    ev = DeviceEventRecorder(sink).record_calibration_saved(
+        DeviceInfo("joystick", "joystick", "Pad", "g2"), str(path), cal
+    )
+    assert sink.events == [ev] and ev.payload["steering"]["left"] == 0.9 and ev.payload["throttle"] is None
+    assert '"steering_axis": 0' in ev.payload_json()
