@@ -109,7 +109,10 @@ def _opt_float(x: Any) -> float | None:
 class StudyStore:
     """All reads and writes of the study database go through here."""
 
-    def __init__(self, path: str | Path = DEFAULT_DB, flush_interval_s: float = STEP_FLUSH_INTERVAL_S) -> None:
+    def __init__(self, path: str | Path = DEFAULT_DB, flush_interval_s: float = STEP_FLUSH_INTERVAL_S,
+                 synchronous: str = "FULL") -> None:
+        if synchronous not in ("FULL", "NORMAL"):
+            raise ValueError(f"synchronous must be FULL or NORMAL, got {synchronous!r}")
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.flush_interval_s = float(flush_interval_s)
@@ -118,7 +121,7 @@ class StudyStore:
             self._conn = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None, timeout=10.0)
             self._conn.row_factory = sqlite3.Row
             self._conn.execute("PRAGMA journal_mode=WAL")
-            self._conn.execute("PRAGMA synchronous=FULL")
+            self._conn.execute(f"PRAGMA synchronous={synchronous}")  # one of two constants, checked above
             self._conn.execute("PRAGMA foreign_keys=ON")
             self._migrate()
         except sqlite3.DatabaseError as exc:
