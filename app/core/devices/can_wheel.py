@@ -130,11 +130,14 @@ class CanWheel(InputDevice):
                 log.debug("CAN shutdown: %s", exc)
 
     def _note_error(self, exc: BaseException) -> None:
+        text = f"{type(exc).__name__}: {exc}"
         with self._lock:
-            self._error = f"{type(exc).__name__}: {exc}"
+            repeated = text == self._error
+            self._error = text
             c = self._counts
             self._counts = FrameCounts(c.ok, c.malformed, c.unexpected, c.bus_errors + 1)
-        log.warning("CAN bus %s: %s", self.device_id, exc)
+        # Retries repeat the same error every reopen_interval_s: say it once, then quietly count.
+        (log.debug if repeated else log.warning)("CAN bus %s: %s", self.device_id, text)
 
     # -- reader thread ----------------------------------------------------------------------------
     def _run(self) -> None:

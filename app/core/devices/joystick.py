@@ -16,6 +16,7 @@ import time
 from dataclasses import dataclass, replace
 from typing import Any, Protocol
 
+from agsa.errors import ConfigError
 from app.core.devices.base import Clock, ConnectionState, InputDevice, InputSample
 from app.core.devices.calibration import CalibrationStore
 from app.core.devices.config import JoystickConfig, JoystickProfile, wheel_profile
@@ -56,7 +57,10 @@ class JoystickBackend(Protocol):
 
 
 class PygameBackend:
-    """pygame 2 joystick API; hot-plug through JOYDEVICEADDED / JOYDEVICEREMOVED events."""
+    """pygame 2 joystick API; hot-plug through JOYDEVICEADDED / JOYDEVICEREMOVED events.
+
+    Call it from one thread (the UI thread): SDL's event pump is not thread-safe.
+    """
 
     def __init__(self, clock: Clock = time.monotonic) -> None:
         self._clock = clock
@@ -72,8 +76,13 @@ class PygameBackend:
         import pygame
 
         self._pg = pygame
-        pygame.display.init()
-        pygame.joystick.init()
+        try:
+            pygame.display.init()
+            pygame.joystick.init()
+        except pygame.error as exc:
+            raise ConfigError(
+                f"devices.kind = 'joystick': SDL could not start its joystick support ({exc})"
+            ) from None
         # Only device events reach the queue: axis-motion floods would otherwise fill it and
         # SDL would drop the add/remove events we rely on. Axis state is read directly.
         pygame.event.set_blocked(None)

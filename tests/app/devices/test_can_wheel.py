@@ -160,3 +160,18 @@ def test_mapping_from_toml_and_bad_interface(tmp_path):
         load_can_config(p)
     with pytest.raises(ConfigError, match="devices.can.interface 'nosuch'"):
         CanWheel(CanWheelConfig(interface="nosuch")).start()
+
+
+def test_missing_adapter_waits_and_retries_without_raising():
+    # socketcan without the kernel module / interface: opening fails with OSError.
+    wheel = CanWheel(CanWheelConfig(interface="socketcan", channel="nosuchcan0", reopen_interval_s=0.03))
+    wheel.start()
+    try:
+        assert wheel.state is ConnectionState.DISCONNECTED
+        assert wheel.poll().action == (0.0, 0.0)
+        assert wait_for(lambda: wheel.counts().bus_errors >= 3, timeout=2.0)  # keeps retrying
+        assert wheel.describe()["bus_errors"] >= 3
+    finally:
+        t0 = time.monotonic()
+        wheel.stop()
+    assert time.monotonic() - t0 < 1.0 and wheel.state is ConnectionState.STOPPED
