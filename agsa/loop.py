@@ -515,7 +515,7 @@ class InteractionLoop:
             "policy": self.agents.policy.state_dict(),
             "gate": self.agents.gate.state_dict() if self.agents.gate is not None else None,
             "env": _env_state(self.env),
-            "participant": None if self.interactive else pickle.dumps(self.participant.__dict__),
+            "participant": _participant_state(self.participant, self.interactive),
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -528,7 +528,7 @@ class InteractionLoop:
             self.agents.gate.load_state_dict(state["gate"])
         _load_env_state(self.env, state["env"])
         if state["participant"] is not None and not self.interactive:
-            self.participant.__dict__.update(pickle.loads(state["participant"]))  # noqa: S301 - our own file
+            _load_participant_state(self.participant, state["participant"])
         self.state, self.needs_reset, self._takeover, self._pending_l = LoopState.AGENT, True, None, None
 
 
@@ -544,6 +544,22 @@ class _EpisodeTally:
 def _segment_fields(obs: np.ndarray, actions: np.ndarray, seg_len: int) -> dict[str, np.ndarray]:
     o, a, m = pad_segment(obs, actions, seg_len)
     return {"seg_obs": o, "seg_actions": a, "seg_mask": m}
+
+
+def _participant_state(participant: Any, interactive: bool) -> Any:
+    """A simulated participant's RNGs and queues (a person's state is not ours to save)."""
+    if interactive:
+        return None
+    if hasattr(participant, "state_dict"):
+        return {"state_dict": participant.state_dict()}
+    return {"pickled": pickle.dumps(participant.__dict__)}
+
+
+def _load_participant_state(participant: Any, state: dict[str, Any]) -> None:
+    if "state_dict" in state:
+        participant.load_state_dict(state["state_dict"])
+    else:
+        participant.__dict__.update(pickle.loads(state["pickled"]))  # noqa: S301 - our own checkpoint file
 
 
 def _env_state(env: Any) -> Any:

@@ -127,3 +127,9 @@ class ChainParticipant:
 
     def begin_episode(self) -> None:
         pass
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"rng": self.rng.bit_generator.state}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.rng.bit_generator.state = state["rng"]
