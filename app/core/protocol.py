@@ -180,20 +180,23 @@ class EnvironmentSection(_Model):
 class LatencySection(_Model):
     """Injected control latency between the participant's input and the simulator (milliseconds)."""
 
-    distribution: Literal["none", "constant", "uniform", "normal"] = "none"
+    distribution: Literal["none", "constant", "uniform", "normal", "lognormal"] = "none"
+    """How each input's delay is drawn (app/core/devices/latency.py draws it, seeded)."""
     mean_ms: Annotated[float, Field(ge=0.0)] = 0.0
-    """constant: the delay; normal: its mean."""
+    """constant: the delay; normal / lognormal: its mean."""
     std_ms: Annotated[float, Field(ge=0.0)] = 0.0
-    """normal: standard deviation (truncated to [min_ms, max_ms])."""
+    """normal / lognormal: standard deviation (truncated to [min_ms, max_ms])."""
     min_ms: Annotated[float, Field(ge=0.0)] = 0.0
     max_ms: Annotated[float, Field(ge=0.0, le=5000.0)] = 0.0
 
     @model_validator(mode="after")
     def _consistent(self) -> LatencySection:
-        if self.distribution in ("uniform", "normal") and self.max_ms < self.min_ms:
+        if self.distribution in ("uniform", "normal", "lognormal") and 0 < self.max_ms < self.min_ms:
             raise ValueError(f"max_ms ({self.max_ms}) is below min_ms ({self.min_ms})")
         if self.distribution == "uniform" and self.max_ms == 0.0:
             raise ValueError("uniform latency needs max_ms > 0")
+        if self.distribution == "lognormal" and self.mean_ms <= 0.0:
+            raise ValueError("lognormal latency needs mean_ms > 0")
         return self
 
 
@@ -285,6 +288,21 @@ class ProtocolModel(_Model):
     blocks: BlocksSection = BlocksSection()
     texts: TextsSection
     questionnaires: QuestionnairesSection = QuestionnairesSection()
+    devices: dict[str, Any] = {}
+    """The input device settings, validated by app/core/devices/config.py (its own defaults)."""
+
+    @field_validator("devices")
+    @classmethod
+    def _devices_ok(cls, v: dict[str, Any]) -> dict[str, Any]:
+        from app.core.devices.config import DevicesConfig, from_mapping
+
+        if "latency" in v:
+            raise ValueError("set the latency in the top-level [latency] section, not under [devices]")
+        try:
+            from_mapping(DevicesConfig, v, "devices")
+        except ConfigError as exc:
+            raise ValueError(str(exc)) from None
+        return v
 
 
 Problem = tuple[tuple[str | int, ...], str]
@@ -366,6 +384,20 @@ class Protocol:
     def agsa_config(self, condition_name: str) -> AGSAConfig:
         return self.condition(condition_name).agsa_config()
 
+    def latency_config(self) -> Any:
+        """The devices' LatencyConfig from [latency] and environment.speedup."""
+        from app.core.devices.config import LatencyConfig
+
+        return LatencyConfig(**self.model.latency.model_dump(), speedup=self.model.environment.speedup)
+
+    def devices_config(self) -> Any:
+        """The devices' DevicesConfig from [devices], with the protocol's latency and speed-up."""
+        from dataclasses import replace
+
+        from app.core.devices.config import DevicesConfig, from_mapping
+
+        return replace(from_mapping(DevicesConfig, self.model.devices, "devices"), latency=self.latency_config())
+
     @cached_property
     def instruments(self) -> dict[str, Instrument]:
         out = dict(SHIPPED)
@@ -446,7 +478,10 @@ def _dotted(loc: tuple[str | int, ...]) -> str:
 def _format(path: Path, probs: list[Problem], lines: _KeyLines) -> str:
     rows = []
     for loc, msg in probs:
-        ln = lines.find(loc)
+        # A nested validator (the devices' from_mapping) names its own dotted field: use it for the line.
+        inner = re.match(r"([A-Za-z_]+(?:\.[A-Za-z_]+)+)\b", msg)
+        key = tuple(inner.group(1).split(".")) if inner and loc and inner.group(1).startswith(f"{loc[0]}.") else loc
+        ln = lines.find(key)
         rows.append(f"line {ln}: {_dotted(loc)}: {msg}" if ln else f"{_dotted(loc)}: {msg}")
     head = f"{path}: {len(rows)} problem{'s' if len(rows) != 1 else ''}"
     return head + "; " + "; ".join(rows) if len(rows) == 1 else head + "\n  " + "\n  ".join(rows)

@@ -166,3 +166,21 @@ def test_toml_syntax_error_names_file(tmp_path: Path) -> None:
 def test_missing_file(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="cannot read protocol file"):
         load_protocol(tmp_path / "absent.toml")
+
+
+def test_devices_table_is_validated_with_its_path(tmp_path: Path) -> None:
+    text = GOOD + '\n[devices]\nkind = "telepathy"\n'
+    msg = problems(tmp_path, text)
+    assert f"line {line_of(text, 'telepathy')}: devices:" in msg and "devices.kind" in msg
+    msg = problems(tmp_path, GOOD + "\n[devices.latency]\nmean_ms = 5\n")
+    assert "top-level [latency] section" in msg
+
+
+def test_latency_and_speedup_reach_the_devices_config(paper) -> None:
+    lat = paper.latency_config()
+    m = paper.model
+    assert (lat.distribution, lat.mean_ms, lat.std_ms, lat.min_ms, lat.max_ms) == (
+        m.latency.distribution, m.latency.mean_ms, m.latency.std_ms, m.latency.min_ms, m.latency.max_ms)
+    assert lat.speedup == m.environment.speedup
+    dev = paper.devices_config()
+    assert dev.kind == "keyboard" and dev.latency == lat
