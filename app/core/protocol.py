@@ -450,6 +450,12 @@ def load_protocol(path: str | Path) -> Protocol:
         model = ProtocolModel.model_validate(data)
     except ValidationError as exc:
         probs: list[Problem] = [(tuple(e["loc"]), _message(e)) for e in exc.errors()]
+        # The cross-section checks need a valid model; the text files can be checked anyway.
+        texts = data.get("texts") if isinstance(data.get("texts"), dict) else {}
+        for key in ("consent", "instructions", "debriefing"):
+            rel = texts.get(key)
+            if isinstance(rel, str) and resolve_text(rel, path.parent) is None:
+                probs.append((("texts", key), f"file not found: {rel} (relative to {path.parent} or {APP_ROOT})"))
         raise ConfigError(_format(path, probs, lines)) from None
     probs = _cross_checks(model, path.parent)
     if probs:

@@ -184,3 +184,9 @@ def test_latency_and_speedup_reach_the_devices_config(paper) -> None:
     assert lat.speedup == m.environment.speedup
     dev = paper.devices_config()
     assert dev.kind == "keyboard" and dev.latency == lat
+
+
+def test_structure_and_missing_file_reported_together(tmp_path: Path) -> None:
+    text = GOOD.replace("takeover_steps = 4", "takeover_steps = -1").replace("assets/consent_v1.md", "nope.md")
+    msg = problems(tmp_path, text)
+    assert "2 problems" in msg and "conditions[0].takeover_steps" in msg and "texts.consent: file not found" in msg
