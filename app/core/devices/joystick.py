@@ -29,6 +29,19 @@ WHEEL_NAME_HINTS = ("wheel", "g29", "g920", "g923", "g27", "t300", "t150", "fana
 
 
 @dataclass(frozen=True, slots=True)
+class JoystickEvent:
+    """A device change or a press the backend saw between two polls."""
+
+    kind: str
+    """"added", "removed", "button" (a button went down) or "hat" (a hat moved)."""
+    instance_id: int
+    item: int | str = -1
+    """button: the button index; hat: the active "hatN:dir" spec ("" when centred)."""
+    t_mono: float = 0.0
+    """When the backend took the event off the OS queue."""
+
+
+@dataclass(frozen=True, slots=True)
 class JoystickInfo:
     """A joystick as the backend enumerates it."""
 
@@ -46,8 +59,8 @@ class JoystickBackend(Protocol):
 
     def open(self) -> None: ...
     def close(self) -> None: ...
-    def pump(self) -> list[tuple[str, int]]:
-        """Process pending OS events; returns ("added" | "removed", instance_id) in order."""
+    def pump(self) -> list[JoystickEvent]:
+        """Process pending OS events; returns them in order (device changes and button presses)."""
         ...
 
     def devices(self) -> list[JoystickInfo]: ...
@@ -86,7 +99,10 @@ class PygameBackend:
         # Only device events reach the queue: axis-motion floods would otherwise fill it and
         # SDL would drop the add/remove events we rely on. Axis state is read directly.
         pygame.event.set_blocked(None)
-        pygame.event.set_allowed([pygame.JOYDEVICEADDED, pygame.JOYDEVICEREMOVED])
+        # Button and hat events are few and let a tap shorter than a control step count.
+        pygame.event.set_allowed(
+            [pygame.JOYDEVICEADDED, pygame.JOYDEVICEREMOVED, pygame.JOYBUTTONDOWN, pygame.JOYHATMOTION]
+        )
         for i in range(pygame.joystick.get_count()):
             self._add(i)
 
@@ -101,15 +117,20 @@ class PygameBackend:
             self._sticks.clear()
             self._pg.joystick.quit()
 
-    def pump(self) -> list[tuple[str, int]]:
+    def pump(self) -> list[JoystickEvent]:
         pg = self._pg
-        out: list[tuple[str, int]] = []
+        out: list[JoystickEvent] = []
+        now = self._clock()
         for ev in pg.event.get():
             if ev.type == pg.JOYDEVICEADDED:
-                out.append(("added", self._add(ev.device_index)))
+                out.append(JoystickEvent("added", self._add(ev.device_index), t_mono=now))
             elif ev.type == pg.JOYDEVICEREMOVED:
                 self._sticks.pop(ev.instance_id, None)
-                out.append(("removed", ev.instance_id))
+                out.append(JoystickEvent("removed", ev.instance_id, t_mono=now))
+            elif ev.type == pg.JOYBUTTONDOWN:
+                out.append(JoystickEvent("button", ev.instance_id, ev.button, now))
+            elif ev.type == pg.JOYHATMOTION:
+                out.append(JoystickEvent("hat", ev.instance_id, hat_spec(ev.hat, ev.value), now))
         return out
 
     def devices(self) -> list[JoystickInfo]:
@@ -142,7 +163,7 @@ class ReplayBackend:
         self._clock = clock
         self._devices: dict[int, JoystickInfo] = {}
         self._state: dict[int, RawJoystickState] = {}
-        self._events: list[tuple[str, int]] = []
+        self._events: list[JoystickEvent] = []
         self._next_id = 0
 
     def plug(
@@ -161,13 +182,13 @@ class ReplayBackend:
         self._state[iid] = RawJoystickState(
             self._clock(), tuple(axes or (0.0,) * num_axes), (False,) * num_buttons, ((0, 0),) * num_hats
         )
-        self._events.append(("added", iid))
+        self._events.append(JoystickEvent("added", iid, t_mono=self._clock()))
         return iid
 
     def unplug(self, instance_id: int) -> None:
         self._devices.pop(instance_id, None)
         self._state.pop(instance_id, None)
-        self._events.append(("removed", instance_id))
+        self._events.append(JoystickEvent("removed", instance_id, t_mono=self._clock()))
 
     def set_state(
         self,
@@ -187,7 +208,11 @@ class ReplayBackend:
     def close(self) -> None:
         return None
 
-    def pump(self) -> list[tuple[str, int]]:
+    def tap(self, instance_id: int, button: int) -> None:
+        """A button pressed and released between two polls (only the event remains)."""
+        self._events.append(JoystickEvent("button", instance_id, button, self._clock()))
+
+    def pump(self) -> list[JoystickEvent]:
         out, self._events = self._events, []
         return out
 
@@ -197,6 +222,13 @@ class ReplayBackend:
     def read(self, instance_id: int) -> RawJoystickState | None:
         s = self._state.get(instance_id)
         return None if s is None else replace(s, t_mono=self._clock())
+
+
+def hat_spec(hat: int, value: tuple[int, int]) -> str:
+    """The "hatN:dir" spec of a hat position ("" when centred; a diagonal gives its vertical part)."""
+    x, y = value
+    direction = "up" if y == 1 else "down" if y == -1 else "left" if x == -1 else "right" if x == 1 else ""
+    return f"hat{hat}:{direction}" if direction else ""
 
 
 def match_profile(profiles: tuple[JoystickProfile, ...], guid: str, name: str) -> JoystickProfile:
@@ -305,10 +337,15 @@ class JoystickDevice(InputDevice):
     def poll(self) -> InputSample:
         if self._state is ConnectionState.STOPPED:
             return self._neutral()
-        for kind, iid in self.backend.pump():
-            if kind == "removed" and self._attached is not None and iid == self._attached.instance_id:
+        taps: dict[str, float] = {}  # button names pressed since the last poll -> press time
+        for ev in self.backend.pump():
+            mine = self._attached is not None and ev.instance_id == self._attached.instance_id
+            if ev.kind == "removed" and mine:
                 self._attached = None
                 self._set_state(ConnectionState.DISCONNECTED, "unplugged")
+            elif ev.kind in ("button", "hat") and mine and self.mapper is not None and ev.item != "":
+                for name in self.mapper.names_for(ev.item):
+                    taps.setdefault(name, ev.t_mono)
         if self._attached is None:
             self._try_attach()
         if self._attached is None or self.mapper is None:
@@ -320,4 +357,8 @@ class JoystickDevice(InputDevice):
             return self._neutral()
         self._raw = raw
         m = self.mapper
-        return self._publish(m.steering(raw), m.throttle(raw), m.pressed(raw), raw.t_mono)
+        buttons = m.pressed(raw) | taps.keys()
+        # Press edges: a tap carries its event time; a button only seen held, the reading's time.
+        for name in sorted(buttons - self._held):
+            self.sig_button.emit(name, taps.get(name, raw.t_mono))
+        return self._publish(m.steering(raw), m.throttle(raw), buttons, raw.t_mono, emit_presses=False)

@@ -169,6 +169,10 @@ class AxisMapper:
         t, b = self.pedals(raw)
         return clamp(t - b)
 
+    def names_for(self, item: int | str) -> list[str]:
+        """Button names mapped to one button index or hat spec."""
+        return [name for name, items in self.buttons.items() if item in items]
+
     def pressed(self, raw: RawJoystickState) -> frozenset[str]:
         """Button names whose button or hat direction is active."""
         names: set[str] = set()

@@ -184,3 +184,19 @@ def test_real_pygame_backend_without_a_window(monkeypatch, tmp_path):
             assert s.action == (0.0, 0.0) and dev.state is ConnectionState.DISCONNECTED
     finally:
         dev.stop()
+
+
+def test_a_button_tap_between_polls_is_not_lost(rig):
+    clock, backend, dev = rig
+    iid = backend.plug("pad", "Xbox 360 Controller", axes=REST)
+    presses = []
+    dev.sig_button.connect(lambda name, t: presses.append((name, t)))
+    dev.start()
+    dev.poll()
+    clock.t = 60.03
+    backend.tap(iid, 5)  # RB pressed and released again before the next control step
+    clock.t = 60.1
+    s = dev.poll()
+    assert "take_over" in s.buttons and presses == [("take_over", 60.03)]
+    assert "take_over" not in dev.poll().buttons
+    assert presses == [("take_over", 60.03)]
