@@ -1,0 +1,40 @@
+"""TD3 and SAC learn: on a one-step problem with a known best action they move towards it."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from agsa.config import LearnerConfig
+from agsa.learners import build_learner, build_policy
+
+
+@pytest.mark.parametrize("algo", ["td3", "sac"])
+def test_learner_moves_towards_the_best_action(algo):
+    torch.manual_seed(0)
+    rng = np.random.default_rng(0)
+    cfg = LearnerConfig(algo=algo, hidden=(32, 32), batch_size=64, lr=1e-3, sac_alpha=0.01 if algo == "sac" else None)
+    learner = build_learner(3, 1, cfg, torch.Generator().manual_seed(0))
+    policy = build_policy(3, 1, cfg, np.random.default_rng(1))
+    # One-step episodes (done = 1): r = -(a - 0.8 tanh(s_0))^2, so the best action depends on the state.
+    obs = rng.normal(size=(2048, 3)).astype(np.float32)
+    act = rng.uniform(-1, 1, size=(2048, 1)).astype(np.float32)
+    best = 0.8 * np.tanh(obs[:, :1])
+    rew = -((act - best) ** 2)[:, 0]
+    t = torch.as_tensor
+    test = rng.normal(size=(200, 3)).astype(np.float32)
+
+    def error() -> float:
+        policy.load_weights(learner.publish())
+        chosen = np.array([policy.act(o, explore=False)[0] for o in test])
+        return float(np.abs(chosen - 0.8 * np.tanh(test[:, 0])).mean())
+
+    before = error()
+    for _ in range(300):
+        i = rng.integers(0, len(obs), 64)
+        learner.update(t(obs[i]), t(act[i]), t(rew[i]), t(obs[i]), torch.ones(64))
+    err = error()
+    assert err < 0.15 and err < before / 2, f"mean |a - a*| = {err:.2f} (untrained {before:.2f})"
+    noisy = np.array([policy.act(test[0], explore=True)[0] for _ in range(20)])
+    assert noisy.std() > 0 and np.all(np.abs(noisy) <= 1.0)  # exploration noise, within bounds
