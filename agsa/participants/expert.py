@@ -20,6 +20,10 @@ def expert_distribution(vehicle: Any) -> tuple[np.ndarray, np.ndarray]:
 
     _, obs = ne.expert(vehicle, deterministic=True, need_obs=True)
     w = ne._expert_weights
+    if not isinstance(w, dict):
+        # np.load gives a lazy NpzFile that unzips an array on every lookup (~12 ms per expert call,
+        # half of a participant step); a plain dict serves the package's expert() and ours alike.
+        w = ne._expert_weights = {k: w[k] for k in w.files}
     x = np.tanh(obs @ w["default_policy/fc_1/kernel"] + w["default_policy/fc_1/bias"])
     x = np.tanh(x @ w["default_policy/fc_2/kernel"] + w["default_policy/fc_2/bias"])
     out = (x @ w["default_policy/fc_out/kernel"] + w["default_policy/fc_out/bias"]).reshape(-1)
