@@ -278,12 +278,19 @@ class JoystickDevice(InputDevice):
 
     def _attach(self, info: JoystickInfo) -> None:
         profile = match_profile(self.cfg.profiles, info.guid, info.name)
-        cal: Calibration | None = self.calibrations.load(info.guid, info.name)
+        cal: Calibration | None = None
+        problem = ""
+        try:
+            cal = self.calibrations.load(info.guid, info.name)
+        except ConfigError as exc:  # a damaged file must not stop the session: drive uncalibrated
+            problem = str(exc)
         self.calibration_path = str(self.calibrations.path_for(info.guid, info.name)) if cal else ""
         self.mapper = AxisMapper(profile, cal)
         self._attached = info
         self._info = replace(self._info, name=info.name, guid=info.guid)
         self._set_state(ConnectionState.CONNECTED)
+        if problem:
+            self.sig_warning.emit(self.device_id, "calibration_unreadable", problem)
         self._check_pedals_at_rest(info)
         missing = [a for a in self.mapper.used_axes() if a >= info.num_axes]
         if missing:

@@ -200,3 +200,15 @@ def test_a_button_tap_between_polls_is_not_lost(rig):
     assert "take_over" in s.buttons and presses == [("take_over", 60.03)]
     assert "take_over" not in dev.poll().buttons
     assert presses == [("take_over", 60.03)]
+
+
+def test_damaged_calibration_file_warns_and_drives_uncalibrated(rig, tmp_path):
+    clock, backend, dev = rig
+    CalibrationStore(tmp_path).path_for("pad", "Pad").write_text("{broken")
+    warnings = []
+    dev.sig_warning.connect(lambda d, code, msg: warnings.append((code, msg)))
+    iid = backend.plug("pad", "Pad", axes=REST)
+    dev.start()
+    assert dev.connected and warnings[0][0] == "calibration_unreadable" and "recalibrate" in warnings[0][1]
+    backend.set_state(iid, (-1.0, 0.0, -1.0, 0.0, 0.0, -1.0))
+    assert dev.poll().steering == 1.0  # the profile's nominal mapping
