@@ -141,6 +141,13 @@ class CanWheel(InputDevice):
 
     # -- reader thread ----------------------------------------------------------------------------
     def _run(self) -> None:
+        try:
+            self._read_loop()
+        except Exception as exc:  # a bug here must not pass silently: log it; poll() reports the error
+            log.exception("CAN reader %s stopped", self.device_id)
+            self._note_error(exc)
+
+    def _read_loop(self) -> None:
         while not self._stop.is_set():
             if self._bus is None:
                 if self._stop.wait(self.cfg.reopen_interval_s):
