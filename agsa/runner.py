@@ -7,7 +7,8 @@ learning agent alone (no gate, no participant; paper §4) on the test maps every
 ``RunConfig.eval_every`` env steps (at the next episode end, because MetaDrive is
 rebuilt to switch maps) and at the end, scores the participant driving alone on the
 same test maps, and writes DIR/metrics.json, DIR/learning_curve.csv and
-DIR/checkpoint.pt. Training runs inline here at ``updates_per_step`` gradient steps
+DIR/checkpoint.pt, and DIR/train_log.csv (attention rate and losses every
+TRAIN_LOG_EVERY steps). Training runs inline here at ``updates_per_step`` gradient steps
 per env step; the app runs the same Trainer on a worker thread.
 """
 
@@ -31,6 +32,19 @@ from agsa.participants import make_participant
 from agsa.trainer import Trainer
 
 log = logging.getLogger("agsa.runner")
+
+TRAIN_LOG_EVERY = 250
+"""Env steps per row of DIR/train_log.csv (attention rate and losses over training)."""
+TRAIN_LOG_FIELDS = [
+    "env_step",
+    "wall_seconds",
+    "window_attention_rate",
+    "attention_rate",
+    "takeovers",
+    "train_safety_cost",
+    "episodes",
+    "mean_gate_tendency",
+]
 
 CURVE_FIELDS = [
     "env_step",
@@ -138,6 +152,9 @@ def run_simulation(spec: SimulationSpec, on_event: Callable[[Event], None] | Non
     )
     owed = 0.0
     since_publish = 0
+    train_log: list[dict[str, Any]] = []
+    window = {"human": 0, "steps": 0, "tendency": 0.0, "n_tendency": 0}
+    last_stats: dict[str, float] = {}
     last_eval = "-"
     t_train = time.perf_counter()
     while loop.stats.env_steps < spec.env_steps:
@@ -147,8 +164,30 @@ def run_simulation(spec: SimulationSpec, on_event: Callable[[Event], None] | Non
             owed += n_steps * cfg.updates_per_step
             n = int(owed)
             if n:
-                trainer.train(n)
+                st = trainer.train(n)
+                last_stats = {**st.learner, **st.gate, **st.reward_model} or last_stats
                 owed -= n
+            for e in events:
+                if isinstance(e, StepRecord):
+                    window["steps"] += 1
+                    window["human"] += e.controller == "human"
+                    if e.controller == "agent" and e.gate_tendency == e.gate_tendency:  # not NaN
+                        window["tendency"] += e.gate_tendency
+                        window["n_tendency"] += 1
+            if window["steps"] >= TRAIN_LOG_EVERY:
+                s_ = loop.stats
+                train_log.append({
+                    "env_step": s_.env_steps,
+                    "wall_seconds": round(time.perf_counter() - t_start, 2),
+                    "window_attention_rate": window["human"] / window["steps"],
+                    "attention_rate": human_involvement(s_, condition.human_gated) / max(1, s_.env_steps),
+                    "takeovers": s_.takeovers,
+                    "train_safety_cost": s_.total_cost,
+                    "episodes": s_.episodes_done,
+                    "mean_gate_tendency": window["tendency"] / max(1, window["n_tendency"]),
+                    **{k: round(v, 5) for k, v in last_stats.items()},
+                })
+                window = {"human": 0, "steps": 0, "tendency": 0.0, "n_tendency": 0}
             since_publish += n_steps
             if since_publish >= run.publish_every:
                 loop.load_weights(trainer.publish())
@@ -222,6 +261,11 @@ def run_simulation(spec: SimulationSpec, on_event: Callable[[Event], None] | Non
         w = csv.DictWriter(fh, fieldnames=CURVE_FIELDS)
         w.writeheader()
         w.writerows(curve)
+    with (out / "train_log.csv").open("w", newline="") as fh:
+        extra_keys = sorted({k for r in train_log for k in r} - set(TRAIN_LOG_FIELDS))
+        w = csv.DictWriter(fh, fieldnames=TRAIN_LOG_FIELDS + extra_keys, restval="")
+        w.writeheader()
+        w.writerows(train_log)
     log.info("wrote %s", out / "metrics.json")
     return metrics
 
