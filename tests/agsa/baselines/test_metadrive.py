@@ -1,0 +1,52 @@
+"""Each baseline condition runs in real MetaDrive, headless, through the same runner, and writes its metrics."""
+
+import json
+
+import pytest
+
+from agsa.config import AGSAConfig, EnvConfig, RunConfig, with_overrides
+from agsa.runner import SimulationSpec, run_simulation
+
+# Small networks and short episodes keep this to seconds per condition; the code paths are the real ones.
+SMALL = {
+    "learner": {"hidden": [64, 64], "batch_size": 32, "learning_starts": 32},
+    "gating": {"hidden": [64, 64], "batch_size": 32, "learning_starts": 32},
+    "baselines": {"ensemble_warmup_samples": 32},
+}
+STEPS = 100
+
+
+@pytest.mark.slow
+def test_every_baseline_runs_in_metadrive_and_writes_metrics(tmp_path):
+    cfg = with_overrides(AGSAConfig(), SMALL)
+    env_cfg = EnvConfig(horizon=40)
+    run = RunConfig(eval_every=0, final_eval_episodes=1, participant_episodes=1)
+    results = {}
+    # BC runs in MetaDrive through `main.py benchmark` (test_benchmark.py); DAgger and the AGSA gate
+    # ablations reuse these parts and run on the toy chain (test_conditions.py).
+    for name in ("pvp", "rlif", "ensemble-dagger", "failure-prediction"):
+        out = tmp_path / name
+        run_simulation(SimulationSpec(name, "expert-medium", STEPS, 0, out, cfg=cfg, env_cfg=env_cfg, run=run,
+                                      progress=False))
+        results[name] = json.loads((out / "metrics.json").read_text())
+        assert (out / "learning_curve.csv").exists()
+
+    for name, m in results.items():
+        t = m["train"]
+        assert m["condition"] == name and m["env_steps"] == STEPS, name
+        assert t["updates"] == STEPS, name
+        assert t["human_control_steps"] + t["agent_steps"] == STEPS, name
+        assert m["test"]["episodes"] == 1 and 0.0 <= m["test"]["success_rate"] <= 1.0, name
+    # Human-gated conditions count every step as human involvement (the participant monitors throughout).
+    for name in ("pvp", "rlif"):
+        assert results[name]["train"]["human_involvement_steps"] == STEPS
+        assert results[name]["train"]["buffer_sizes"]["d_h"] == results[name]["train"]["human_control_steps"]
+    # The untrained ensemble hands over until it has seen the warm-up's demonstrations.
+    assert results["ensemble-dagger"]["train"]["human_control_steps"] >= 32
+    # Failure prediction records the participant's decision at every gate query (agent steps and takeover starts).
+    fp = results["failure-prediction"]["train"]
+    assert fp["buffer_sizes"]["d_t"] == fp["agent_steps"] + fp["takeovers"] > 0
+    # Agent-gated baselines count only the participant's control steps.
+    for name in ("ensemble-dagger", "failure-prediction"):
+        t = results[name]["train"]
+        assert t["human_involvement_steps"] == t["human_control_steps"]
