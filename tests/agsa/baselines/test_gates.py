@@ -24,7 +24,7 @@ def test_action_variance_is_mean_per_dimension_variance():
     assert action_variance(np.ones((5, 2))) == 0.0
 
 
-def _fit_ensemble(seed: int, n: int = 600) -> EnsembleLearner:
+def _fit_ensemble(seed: int, n: int = 400) -> EnsembleLearner:
     """Members trained on states near the origin where the target action is a known function."""
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
@@ -33,7 +33,7 @@ def _fit_ensemble(seed: int, n: int = 600) -> EnsembleLearner:
     for _ in range(n):
         s = rng.normal(0, 0.3, size=4).astype(np.float32)
         demos.add(s, np.tanh(np.array([s[0] + s[1], s[2] - s[3]], np.float32) * 0.5))
-    for _ in range(400):
+    for _ in range(200):
         ens.update_batches([demos.sample(SMALL.batch_size, rng) for _ in ens.members])
     return ens
 
@@ -57,7 +57,7 @@ def test_ensemble_gate_fires_when_members_disagree_not_when_they_agree():
 
 
 def test_ensemble_gate_hands_over_until_warm_and_reads_published_weights():
-    ens = _fit_ensemble(0, n=200)
+    ens = _fit_ensemble(0, n=100)
     gate = EnsembleGate(4, 2, SMALL.hidden, size=5, threshold=0.01, warmup=256)
     s = np.zeros(4, np.float32)
     ens.samples_seen = 100

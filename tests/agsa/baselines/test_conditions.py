@@ -1,0 +1,134 @@
+"""The baseline conditions in the real loop and trainer, on the toy chain world (tests/agsa/toy.py).
+
+The chain's participant takes over exactly at the danger cells 5-7, so a human-gated episode is
+scripted: the agent drives cells 0-4, the participant cells 5-8 (T = 4 steps), the agent 9-10.
+"""
+
+import numpy as np
+import pytest
+
+from agsa.baselines.ensemble import EnsembleLearner
+from agsa.baselines.pvp import PVPLearner, agent_part, human_part, pvp_flags
+from agsa.baselines.rlif import RLIFLearner, rlif_rewards
+from agsa.conditions import get_condition
+from agsa.config import AGSAConfig, with_overrides
+from agsa.learners.td3 import TD3
+from agsa.loop import InteractionLoop, StepRecord
+from agsa.trainer import Trainer
+from tests.agsa.toy import ChainEnv, ChainParticipant
+
+SMALL = {
+    "learner": {"hidden": [32, 32], "batch_size": 32, "learning_starts": 16, "lr": 1e-3},
+    "gating": {"hidden": [32, 32], "batch_size": 32, "learning_starts": 16},
+    "reward_model": {"hidden": [32, 32], "batch_size": 8},
+    "baselines": {"ensemble_warmup_samples": 16},
+}
+SCRIPTED = ["agent"] * 5 + ["human"] * 4 + ["agent"] * 2
+
+
+def _run(name: str, steps: int, train: bool = True, seed: int = 0):
+    cond = get_condition(name)
+    cfg = cond.config(with_overrides(AGSAConfig(), SMALL))
+    env = ChainEnv(seed=seed)
+    trainer = Trainer(env.obs_dim, env.act_dim, cfg, cond, seed)
+    loop = InteractionLoop(env, trainer.make_agents(seed), trainer.buffers, cfg, ChainParticipant(env), cond)
+    records: list[StepRecord] = []
+    while loop.stats.env_steps < steps:
+        events = loop.advance()
+        records += [e for e in events if isinstance(e, StepRecord)]
+        if train and records and records[-1] in events:
+            trainer.train(1)
+            loop.load_weights(trainer.publish())
+    return trainer, loop, records
+
+
+@pytest.mark.parametrize("name", ["pvp", "rlif"])
+def test_human_gated_episode_is_the_scripted_one(name):
+    trainer, loop, records = _run(name, 2 * len(SCRIPTED), train=False)
+    assert [r.controller for r in records] == SCRIPTED * 2
+    assert loop.stats.takeovers == 2 and not trainer.buffers.d_g.all().gate_actions.any()
+
+
+def test_pvp_targets_on_the_scripted_episode():
+    trainer, _, records = _run("pvp", 2 * len(SCRIPTED), train=False)
+    assert isinstance(trainer.learner, PVPLearner)
+    controllers = [r.controller for r in records]
+    interv, start = pvp_flags(controllers)
+    human = human_part(trainer.buffers.d_h.all())
+    agent = agent_part(trainer.buffers.d_l.all())
+    # Takeover samples: I = 1, TD masked exactly where the takeover starts; a_n is the agent's proposal.
+    assert human.intervention.tolist() == interv[interv == 1].tolist()
+    assert (1 - human.stop_td).tolist() == start[interv == 1].tolist()
+    assert np.allclose(human.action_novice.numpy(), [r.agent_action for r in records if r.controller == "human"])
+    assert np.allclose(human.action_behavior.numpy(), [r.executed_action for r in records if r.controller == "human"])
+    # Agent samples: no proxy value (I = 0), TD everywhere, and done only where the env terminated
+    # (D_l's done = 1 before a takeover is AGSA's, not PVP's).
+    assert agent.intervention.sum() == 0 and agent.stop_td.min() == 1
+    assert agent.done.tolist() == [0, 0, 0, 0, 0, 0, 1] * 2
+    assert trainer.learner.update_from_buffers(trainer.buffers, None, None, np.random.default_rng(0))
+
+
+def test_rlif_rewards_on_the_scripted_episode():
+    trainer, _, records = _run("rlif", 2 * len(SCRIPTED), train=False)
+    assert isinstance(trainer.learner, RLIFLearner)
+    controllers = [r.controller for r in records]
+    expected = rlif_rewards(controllers)
+    d_l = trainer.buffers.d_l.all()
+    # D_l holds the agent's transitions in order: -1 exactly on the one before each takeover.
+    assert d_l.rewards.tolist() == [r for r, c in zip(expected, controllers) if c == "agent"]
+    assert d_l.rewards.tolist() == [0, 0, 0, 0, -1, 0, 0] * 2
+    # The learner's batches: the -1 transitions are not terminal; human transitions get reward 0.
+    trainer.learner.cfg = trainer.learner.cfg.__class__(**{**trainer.learner.cfg.__dict__, "batch_size": 4096})
+    obs, act, rew, nxt, done = trainer.learner.sample(trainer.buffers, np.random.default_rng(0))
+    assert set(rew.tolist()) == {0.0, -1.0}
+    assert done[rew == -1].sum() == 0
+    human_rows = (act.numpy() == 1.0).all(axis=1)  # the chain participant always steers +1
+    assert human_rows.any() and (rew[human_rows] == 0).all()
+
+
+def test_bc_participant_drives_throughout_and_the_learner_imitates():
+    trainer, loop, records = _run("bc", 200)
+    assert all(r.controller == "human" for r in records)
+    assert len(trainer.buffers.d_l) == 0 and len(trainer.buffers.d_h) == 200
+    obs = ChainEnv(seed=1).observe(3)
+    assert loop.agents.policy.act(obs, explore=False)[0] > 0.7  # the participant always steers +1
+
+
+def test_dagger_switches_at_random_and_imitates():
+    trainer, loop, records = _run("dagger", 300)
+    human = np.mean([r.controller == "human" for r in records])
+    assert 0.3 < human < 0.8  # p = 0.25 per agent step, T = 4, no takeover right after one
+    assert not trainer.buffers.d_p.all().prefs.size  # DAgger asks no questions
+    assert loop.agents.policy.act(ChainEnv(seed=1).observe(3), explore=False)[0] > 0.5
+
+
+def test_ensemble_dagger_gate_reads_the_learners_ensemble():
+    trainer, loop, records = _run("ensemble-dagger", 200)
+    assert isinstance(trainer.learner, EnsembleLearner)
+    assert trainer.gate_learner.ensemble is trainer.learner
+    # Warm-up: every agent-step query hands over until 16 demonstrations are in.
+    assert records[0].controller == "human" and records[0].gate_tendency == 1.0
+    assert sum(r.controller == "human" for r in records) >= 16
+    obs = ChainEnv(seed=1).observe(2)
+    assert np.allclose(loop.agents.gate.member_actions(obs), trainer.learner.member_actions(obs), atol=1e-6)
+    assert np.allclose(loop.agents.policy.act(obs), trainer.learner.member_actions(obs).mean(0), atol=1e-6)
+
+
+@pytest.mark.parametrize("name", ["failure-prediction", "agsa-fp-gate"])
+def test_failure_prediction_gate_learns_the_participants_rule(name):
+    trainer, loop, _ = _run(name, 500)
+    d_t = trainer.buffers.d_t.all()
+    cells = d_t.obs.argmax(axis=1)
+    assert (d_t.labels == np.isin(cells, [5, 6, 7])).all()  # the chain participant's own decisions
+    assert d_t.labels.any() and not d_t.labels.all()
+    # The trained gate asks where the agent meets the danger (cell 5) and nowhere outside it. (Cells 6-7
+    # are seldom labelled: the participant drives them once the gate has asked at 5.)
+    env = ChainEnv(seed=1)
+    fires = {}
+    for c in range(11):
+        o = env.observe(c)
+        fires[c] = loop.agents.gate.decide(o, loop.agents.policy.act(o, explore=False), 0).intervene
+    assert fires[5]
+    assert not any(f for c, f in fires.items() if c not in (5, 6, 7)), fires
+    if name == "agsa-fp-gate":
+        assert isinstance(trainer.learner, TD3)  # AGSA's learner, trained on r_pi
