@@ -5,6 +5,7 @@
     python main.py simulate ...    a headless simulated study (metrics.json, learning curve)
     python main.py export ...      BIDS-like export of the study database
     python main.py report ...      HTML report with plots and Table 4/5 shapes
+    python main.py session ...     a headless study session with a simulated participant, into the database
     python main.py benchmark ...   the comparison grid of conditions x participants x seeds
     python main.py screenshots ... PNGs of every screen of the app
 
@@ -28,6 +29,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "simulate": ("app.core.commands.simulate", "run a headless simulated study and write metrics"),
     "export": ("app.core.commands.export", "export the study database (BIDS-like TSV + JSON)"),
     "report": ("app.core.commands.report", "write an HTML report of the study database"),
+    "session": ("app.core.commands.session", "run a headless study session (simulated participant) into the database"),
     "benchmark": ("app.core.commands.benchmark", "run the comparison grid of conditions"),
     "screenshots": ("app.ui.screenshots", "write PNGs of every screen of the app"),
 }

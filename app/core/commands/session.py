@@ -1,0 +1,63 @@
+"""``python main.py session``: a whole study session headless, simulated participant, into the study database.
+
+    python main.py session --db data/agsa_study.sqlite --protocol study_protocols/pilot.toml \\
+        --participant-id P001 [--profile expert-medium] [--block-steps 300] [--resume SESSION_ID]
+
+Runs consent -> practice -> every condition block (counterbalanced order from the
+participant number) -> questionnaires, on real MetaDrive, writing everything as the app
+would; then ``export`` and ``report`` work on the result. Questionnaire answers are
+simulated (a note in the session says so). ``--resume`` continues an interrupted session.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from agsa.errors import UserError
+from app.core.headless_session import HeadlessOptions, run_session
+from app.core.protocol import load_protocol
+from app.core.session import StudySession
+from app.core.storage import DEFAULT_DB, StudyStore
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--db", type=Path, default=DEFAULT_DB, help=f"study database (default {DEFAULT_DB})")
+    parser.add_argument("--protocol", type=Path, default=Path("study_protocols/pilot.toml"), help="protocol file")
+    parser.add_argument("--participant-id", help="pseudonymous ID of a new participant (e.g. P001)")
+    parser.add_argument("--resume", type=int, metavar="SESSION_ID", help="continue this interrupted session")
+    parser.add_argument("--profile", default="expert-medium", help="simulated participant profile")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--block-steps", type=int, help="override the protocol's env steps per block")
+    parser.add_argument("--practice-steps", type=int, help="override the practice length")
+    parser.add_argument("--test-episodes", type=int, help="override the held-out evaluation episodes per block")
+    parser.add_argument("--checkpoints", type=Path, help="checkpoint folder (default: beside the database)")
+
+
+def run(args: argparse.Namespace) -> int:
+    import torch
+
+    from agsa.participants import make_participant
+    from agsa.sim.env import DrivingEnv
+
+    torch.set_num_threads(1)
+    if (args.participant_id is None) == (args.resume is None):
+        raise UserError("give either --participant-id (new session) or --resume SESSION_ID")
+    protocol = load_protocol(args.protocol)
+    if args.participant_id is not None:
+        protocol.check_participant_id(args.participant_id)
+    ckpt_dir = args.checkpoints or Path(args.db).parent / "checkpoints"
+    opts = HeadlessOptions(checkpoint_dir=ckpt_dir, seed=args.seed, block_steps=args.block_steps,
+                           practice_steps=args.practice_steps, test_episodes=args.test_episodes)
+    with StudyStore(args.db) as store:
+        session = StudySession.resume(store, protocol, args.resume) if args.resume is not None else None
+        env = DrivingEnv(protocol.env_config(), split="train", seed=args.seed)
+        try:
+            s = run_session(store, protocol, env, make_participant(args.profile, seed=args.seed), opts,
+                            participant_id=args.participant_id, session=session)
+        finally:
+            env.close()
+        blocks = [b for b in store.blocks(s.session_id) if b["kind"] == "condition"]
+    print(f"session {s.session_id} of {s.participant_id}: {s.state.value}; conditions "
+          f"{', '.join(b['condition'] for b in blocks)}; database {args.db}")
+    return 0

@@ -1,0 +1,204 @@
+"""A whole study session run headless with a simulated participant, written to the study database.
+
+The same ``StudySession`` state machine the app drives, with the real interaction
+loop, trainer and recorder: consent -> instructions -> practice -> the condition
+blocks in the participant's counterbalanced order (training inline, a checkpoint
+every ``blocks.checkpoint_every`` steps at an episode boundary, the learning agent
+evaluated alone on the held-out maps at the end of each block) -> questionnaires
+-> closing. It fills a database exactly as a lab session would, so export, report,
+crash-resume and withdrawal can be exercised end to end without a person.
+
+Questionnaire answers of a simulated participant are *simulated*: drawn from a
+seeded generator around values derived from the block's own outcomes (test success
+for Performance, the participant's share of control for Devotion and Anxiety). A
+note of kind ``event`` says so in every such session; they are pipeline data, not
+findings.
+
+Resuming (``session`` from ``StudySession.resume``): the interrupted block restarts
+from its last checkpoint, loaded into the trainer *and* the loop (so the loop's step
+count continues from the checkpoint and the recorder needs no offset).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agsa.config import RunConfig
+from app.core.protocol import Protocol
+from app.core.questionnaires import Answer, Instrument, make_answer
+from app.core.recorder import Recorder
+from app.core.session import BlockPlan, SessionState, StudySession
+from app.core.storage import StudyStore
+from app.core.version import app_version
+
+log = logging.getLogger("app.core.headless_session")
+
+Evaluator = Callable[[Any, Callable[[np.ndarray], np.ndarray], int], dict[str, Any]]
+"""(env, deterministic policy, episodes) -> summary dict with return_mean, cost_mean, success_rate, ..."""
+
+
+@dataclass(frozen=True)
+class HeadlessOptions:
+    """Knobs of a headless session; None keeps the protocol's value."""
+
+    checkpoint_dir: Path
+    """Where checkpoints go (one file per checkpoint, registered in the database)."""
+    seed: int = 0
+    block_steps: int | None = None
+    """Override blocks.env_steps (short runs)."""
+    practice_steps: int | None = None
+    test_episodes: int | None = None
+    checkpoint_every: int | None = None
+    stop_after_env_steps: int | None = None
+    """Stop abruptly (raise SessionStopped) once a block reaches this many steps: a crash, for tests."""
+
+
+class SessionStopped(RuntimeError):
+    """Raised by ``stop_after_env_steps``: the session was left as a crash would leave it."""
+
+
+def driving_evaluator(env: Any, policy: Callable[[np.ndarray], np.ndarray], episodes: int) -> dict[str, Any]:
+    """The learning agent alone on the held-out MetaDrive maps (Table 4 'Testing')."""
+    from agsa.evaluation import evaluate_policy
+
+    s = evaluate_policy(env, policy, episodes)
+    env.use_split("train")
+    return {"episodes": s.episodes, "return_mean": s.episodic_return, "return_std": s.episodic_return_std,
+            "cost_mean": s.episodic_cost, "cost_std": s.episodic_cost_std, "success_rate": s.success_rate,
+            "route_completion_mean": s.route_completion}
+
+
+def simulated_answers(inst: Instrument, rng: np.random.Generator, outcome: dict[str, float]) -> list[Answer]:
+    """Seeded answers around the block's outcomes (see the module docstring); every item answered."""
+    centre = {
+        "performance": 1 + 4 * outcome.get("success_rate", 0.0),
+        "devotion": 1 + 4 * outcome.get("human_share", 0.0),
+        "anxiety": 1.5 + 3 * outcome.get("human_share", 0.0),
+    }
+    out = []
+    for pos, it in enumerate(inst.presented_order(rng)):
+        ticks = np.asarray(it.ticks)
+        frac = (centre.get(it.id, 3.0) - 1) / 4 if it.high == 5 and it.low == 1 else rng.uniform(0.2, 0.8)
+        target = it.low + float(np.clip(frac + rng.normal(0, 0.15), 0, 1)) * (it.high - it.low)
+        out.append(make_answer(inst, it.id, int(ticks[np.argmin(np.abs(ticks - target))]), pos,
+                               rt_s=float(rng.uniform(1.0, 4.0))))
+    return out
+
+
+def run_block(store: StudyStore, protocol: Protocol, session: StudySession, plan: BlockPlan, env: Any,
+              participant: Any, opts: HeadlessOptions, evaluator: Evaluator) -> dict[str, float]:
+    """Run one started block to its budget; returns the outcomes the simulated answers lean on."""
+    import torch
+
+    from agsa.checkpoint import load_checkpoint, save_checkpoint
+    from agsa.conditions import get_condition
+    from agsa.loop import InteractionLoop, LoopState, StepRecord
+    from agsa.trainer import Trainer
+
+    torch.set_num_threads(1)
+    assert plan.block_id is not None
+    cond = get_condition(protocol.condition(plan.condition).method_name)
+    cfg = cond.config(protocol.agsa_config(plan.condition))
+    seed = opts.seed * 1000 + plan.index
+    trainer = Trainer(env.obs_dim, env.act_dim, cfg, cond, seed)
+    loop = InteractionLoop(env, trainer.make_agents(seed), trainer.buffers, cfg, participant, cond)
+    if plan.checkpoint:
+        load_checkpoint(plan.checkpoint["path"], trainer, loop)
+    rec = Recorder(store, plan.block_id).attach(loop)
+    train = plan.kind == "condition"
+    every = opts.checkpoint_every or protocol.model.blocks.checkpoint_every
+    next_ckpt = (loop.stats.env_steps // every + 1) * every
+    publish_every = RunConfig().publish_every
+    owed, since_publish, since_progress = 0.0, 0, 0
+    try:
+        while True:
+            if loop.stats.env_steps >= plan.env_steps:
+                # Budget reached: finish a takeover in progress (drive, answer), never cut a segment.
+                if loop.state is LoopState.AGENT:
+                    break
+                if loop.state is not LoopState.HUMAN:
+                    loop.answer_from_participant()
+                    continue
+            events = loop.advance()
+            n = sum(isinstance(e, StepRecord) for e in events)
+            if opts.stop_after_env_steps is not None and loop.stats.env_steps >= opts.stop_after_env_steps:
+                raise SessionStopped(f"stopped at env step {loop.stats.env_steps}")
+            if not n or not train:
+                continue
+            owed += n * cfg.updates_per_step
+            if int(owed):
+                stats = trainer.train(int(owed))
+                owed -= int(owed)
+                since_progress += n
+                if since_progress >= 200:
+                    store.add_training_progress(plan.block_id, loop.stats.env_steps,
+                                                {**stats.learner, **stats.gate, **stats.reward_model})
+                    since_progress = 0
+            since_publish += n
+            if since_publish >= publish_every:
+                loop.load_weights(trainer.publish())
+                since_publish = 0
+            if loop.at_episode_boundary and loop.stats.env_steps >= next_ckpt:
+                _checkpoint(store, session, plan, trainer, loop, opts, save_checkpoint)
+                next_ckpt = (loop.stats.env_steps // every + 1) * every
+    finally:
+        rec.detach()
+    s = loop.stats
+    outcome = {"human_share": s.human_steps / max(1, s.env_steps), "success_rate": 0.0}
+    episodes = opts.test_episodes if opts.test_episodes is not None else protocol.model.blocks.test_episodes
+    if train and episodes > 0:
+        ckpt = _checkpoint(store, session, plan, trainer, loop, opts, save_checkpoint) if loop.at_episode_boundary \
+            else None
+        summary = evaluator(env, lambda o: loop.agents.policy.act(o, explore=False), episodes)
+        store.add_evaluation(plan.block_id, summary, checkpoint_id=ckpt)
+        outcome["success_rate"] = float(summary.get("success_rate") or 0.0)
+    session.finish_block(s.env_steps)
+    return outcome
+
+
+def _checkpoint(store: StudyStore, session: StudySession, plan: BlockPlan, trainer: Any, loop: Any,
+                opts: HeadlessOptions, save: Callable[..., Path]) -> int:
+    name = (f"{session.participant_id}_ses{session.session_id}_b{plan.index}_a{plan.attempt}"
+            f"_{loop.stats.env_steps}.pt")
+    path = save(Path(opts.checkpoint_dir) / name, trainer, loop)
+    digest = hashlib.sha256(path.read_bytes()).hexdigest()
+    return store.add_checkpoint(plan.block_id, loop.stats.env_steps, path, [session.session_id], sha256=digest)
+
+
+def run_session(store: StudyStore, protocol: Protocol, env: Any, participant: Any, opts: HeadlessOptions,
+                participant_id: str | None = None, session: StudySession | None = None,
+                evaluator: Evaluator = driving_evaluator) -> StudySession:
+    """Drive a new (``participant_id``) or resumed (``session``) session to completion."""
+    if session is None:
+        assert participant_id is not None
+        session = StudySession.new(store, protocol, participant_id, app_version(), operator="headless")
+        store.add_note("simulated participant; questionnaire answers are simulated (headless_session)",
+                       session_id=session.session_id, kind="event", author="app")
+    overrides = {"condition": opts.block_steps, "practice": opts.practice_steps}
+    session.plans[:] = [replace(p, env_steps=overrides[p.kind]) if overrides[p.kind] else p for p in session.plans]
+    rng = np.random.default_rng([opts.seed, session.session_id])
+    outcome: dict[str, float] = {}
+    while session.state not in (SessionState.COMPLETED, SessionState.DECLINED, SessionState.ABORTED):
+        st = session.state
+        if st == SessionState.CONSENT:
+            session.give_consent(True, {c: True for c in protocol.model.texts.consent_choices})
+        elif st == SessionState.INSTRUCTIONS:
+            session.instructions_done()
+        elif st == SessionState.READY:
+            plan = session.start_block()
+            outcome = run_block(store, protocol, session, plan, env, participant, opts, evaluator)
+        elif st in (SessionState.QUESTIONNAIRE, SessionState.CLOSING) and session.pending_instruments:
+            inst = session.pending_instruments[0]
+            session.submit_questionnaire(inst.id, simulated_answers(inst, rng, outcome))
+        elif st == SessionState.CLOSING:
+            session.finish()
+        else:  # pragma: no cover - paused is never entered headless
+            raise RuntimeError(f"unexpected session state {st}")
+    return session
