@@ -156,13 +156,15 @@ def test_withdrawal_tombstone_lists_earlier_exports(filled: StudyStore, tmp_path
         export(filled, tmp_path / "e", participant_id="P002")
 
 
-def test_cli_export_and_refusal_message(filled: StudyStore, tmp_path: Path) -> None:
+def test_cli_export_and_refusal_message(filled: StudyStore, tmp_path: Path, capsys) -> None:
+    import main
+
     filled.flush()
     db = filled.path
     cmd = [sys.executable, "main.py", "export", "--db", str(db), "--out", str(tmp_path / "cli")]
     r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     assert "exported 2 participant(s)" in r.stdout and (tmp_path / "cli/participants.tsv").is_file()
-    r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=120)
-    assert r.returncode == 2
-    assert r.stderr.strip().count("\n") == 0 and "already exists" in r.stderr
+    assert main.main(cmd[2:]) == 2  # the same command again, in-process this time
+    err = capsys.readouterr().err
+    assert err.strip().count("\n") == 0 and "already exists" in err

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -15,8 +13,6 @@ from app.core.report import write_report
 from app.core.session import StudySession
 from app.core.storage import StudyStore
 from tests.app.study_helpers import complete_session, step_row
-
-ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture
@@ -88,13 +84,13 @@ def test_report_writes_html_and_figures(study: StudyStore, tmp_path: Path) -> No
         write_report(study, out)
 
 
-def test_report_on_empty_database_and_cli(tmp_path: Path) -> None:
+def test_report_on_empty_database_and_cli(tmp_path: Path, capsys) -> None:
+    import main
+
     db = tmp_path / "empty.sqlite"
     StudyStore(db).close()
-    r = subprocess.run([sys.executable, "main.py", "report", "--db", str(db), "--out", str(tmp_path / "r")],
-                       cwd=ROOT, capture_output=True, text=True, timeout=120)
-    assert r.returncode == 0, r.stderr
+    assert main.main(["report", "--db", str(db), "--out", str(tmp_path / "r")]) == 0
     assert "no condition blocks recorded yet" in (tmp_path / "r/index.html").read_text()
-    r = subprocess.run([sys.executable, "main.py", "report", "--db", str(tmp_path / "nope.sqlite"), "--out",
-                        str(tmp_path / "r2")], cwd=ROOT, capture_output=True, text=True, timeout=120)
-    assert r.returncode == 2 and "no study database" in r.stderr
+    assert main.main(["report", "--db", str(tmp_path / "nope.sqlite"), "--out", str(tmp_path / "r2")]) == 2
+    err = capsys.readouterr().err
+    assert "no study database" in err and err.strip().count("\n") == 0
