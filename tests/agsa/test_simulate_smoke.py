@@ -44,13 +44,27 @@ def test_simulate_writes_metrics_curve_and_checkpoint(tmp_path):
     assert rows and int(rows[-1]["env_step"]) == 300
     assert (out / "checkpoint.pt").stat().st_size > 10_000
     assert "results in" in res.stdout
+    # The run is recorded in the study database too (OUT/study.sqlite by default).
+    from app.core.storage import StudyStore
+
+    store = StudyStore(out / "study.sqlite")
+    try:
+        block = store.blocks(m["database"]["session_id"])[0]
+        assert block["status"] == "completed" and len(store.steps(block["block_id"])) == 300
+        assert len(store.takeovers(block["block_id"])) == t["takeovers"]
+    finally:
+        store.close()
 
 
-def test_simulate_rejects_bad_input(tmp_path):
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
-    base = [sys.executable, "main.py", "simulate", "--env-steps", "10", "--out", str(tmp_path / "x")]
+def test_simulate_rejects_bad_input(tmp_path, capsys):
+    from main import main
+
+    base = ["simulate", "--env-steps", "10", "--out", str(tmp_path / "x")]
     for extra, needle in ((["--condition", "nope"], "unknown condition"),
                           (["--participant", "nobody"], "unknown participant profile"),
-                          (["--set", "learner.nope=1"], "learner.nope")):
-        res = subprocess.run(base + extra, cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
-        assert res.returncode == 2 and needle in res.stderr, res.stderr[-500:]
+                          (["--set", "learner.nope=1"], "learner.nope"),
+                          (["--protocol", str(tmp_path / "missing.toml")], "file not found")):
+        assert main(base + extra) == 2
+        err = capsys.readouterr().err
+        assert needle in err and "Traceback" not in err, err
+    assert not (tmp_path / "x").exists()  # nothing written for a refused run

@@ -14,6 +14,7 @@ in agsa's condition registry (agsa defaults, the protocol's maps).
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 from dataclasses import replace
 from pathlib import Path
@@ -43,6 +44,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override an AGSAConfig field, e.g. gating.eval_centred=true (repeatable)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--db", type=Path, default=None,
+                   help="study database to record the run in (default OUT/study.sqlite; 'none' to skip)")
 
 
 def resolve_configs(protocol_path: Path | None, condition: str) -> tuple[str, AGSAConfig, EnvConfig]:
@@ -90,7 +93,7 @@ def parse_sets(items: list[str]) -> dict[str, Any]:
 def run(args: argparse.Namespace) -> int:
     from agsa.config import with_overrides
     from agsa.participants import load_profile
-    from agsa.runner import SimulationSpec, run_simulation
+    from agsa.runner import SimulationSpec
 
     if args.env_steps < 1:
         raise UserError(f"--env-steps must be at least 1, got {args.env_steps}")
@@ -125,7 +128,8 @@ def run(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
         resume=args.resume,
     )
-    m = run_simulation(spec)
+    db = args.out / "study.sqlite" if args.db is None else (None if str(args.db).lower() == "none" else args.db)
+    m = run_recorded(spec, db, args.protocol)
     t, te, pa = m["train"], m["test"], m["participant_alone"]
     print(
         f"{m['condition']} / {m['participant']} seed {m['seed']}: {m['env_steps']} env steps in {m['wall_seconds']:.0f} s; "
@@ -137,5 +141,64 @@ def run(args: argparse.Namespace) -> int:
         f"cost {te['episodic_cost']:.2f}; participant alone: success {pa['success_rate']:.2f}, "
         f"return {pa['episodic_return']:.1f}"
     )
-    print(f"results in {args.out}/ (metrics.json, learning_curve.csv, checkpoint.pt)")
+    print(f"results in {args.out}/ (metrics.json, learning_curve.csv, train_log.csv, checkpoint.pt)")
+    if "database" in m:
+        d = m["database"]
+        print(f"recorded in {d['path']} as participant {d['participant_id']} (session {d['session_id']})")
     return 0
+
+
+SIM_ID_BASE = 900_000
+"""Simulated participants get IDs P9xxxxx, above any lab's real numbering, and a note saying so."""
+
+
+def run_recorded(spec: Any, db: Path | None, protocol_path: Path | None) -> dict[str, Any]:
+    """Run the simulation, recording its events in the study database (if the store exists)."""
+    from agsa.runner import run_simulation
+
+    if db is None:
+        return run_simulation(spec)
+    try:
+        from app.core.recorder import Recorder
+        from app.core.storage import StudyStore
+    except ImportError:  # study-data layer absent
+        log.warning("app.core.storage unavailable; the run is not recorded in a database")
+        return run_simulation(spec)
+    proto_name, proto_version, proto_sha, proto_text = "none", "", "", ""
+    if protocol_path is not None and protocol_path.exists():
+        from app.core.protocol import load_protocol
+
+        proto = load_protocol(protocol_path)
+        proto_name, proto_version, proto_sha, proto_text = proto.name, proto.model.study.version, proto.sha256, proto.text
+    store = StudyStore(db)
+    try:
+        number = store.next_participant_number()
+        pid = f"P{SIM_ID_BASE + number}"
+        store.add_participant(pid, number, proto_name, [spec.condition])
+        store.add_note(f"simulated participant '{spec.participant}', seed {spec.seed} (main.py simulate)",
+                       participant_id=pid, author="simulate")
+        sid = store.start_session(pid, proto_name, proto_version, proto_sha, proto_text, "simulate", operator="simulate")
+        bid = store.start_block(sid, 0, "condition", spec.condition, spec.env_steps)
+        recorder = Recorder(store, bid)
+        try:
+            m = run_simulation(spec, on_event=recorder.record)
+        except BaseException:
+            store.flush()
+            store.end_block(bid, "interrupted")
+            store.end_session(sid, "interrupted")
+            raise
+        store.flush()
+        te = m["test"]
+        store.add_evaluation(bid, {
+            "episodes": te["episodes"], "return_mean": te["episodic_return"], "return_std": te["episodic_return_std"],
+            "cost_mean": te["episodic_cost"], "cost_std": te["episodic_cost_std"], "success_rate": te["success_rate"],
+            "route_completion_mean": te["route_completion"], "metrics": m["train"],
+        })
+        store.add_checkpoint(bid, m["env_steps"], Path(spec.out_dir) / "checkpoint.pt", [sid])
+        store.end_block(bid, "completed", m["env_steps"])
+        store.end_session(sid)
+        m["database"] = {"path": str(db), "participant_id": pid, "session_id": sid, "block_id": bid}
+        (Path(spec.out_dir) / "metrics.json").write_text(json.dumps(m, indent=2) + "\n")
+        return m
+    finally:
+        store.close()
