@@ -8,7 +8,7 @@
       line 14: conditions[1].takeover_steps: Input should be greater than or equal to 1
       line 31: latency.distribution: Input should be 'none', 'constant', 'uniform' or 'normal'
 
-tomllib gives no line numbers, so ``_KeyLines`` finds each key's line with a small
+tomllib gives no line numbers, so ``protocol_errors.KeyLines`` finds each key's line with a small
 scan of the file (table headers, array-of-table counters, dotted keys): good enough
 for error messages. The schema's defaults are the only defaults of a study besides
 ``agsa/config.py``; a condition's algorithm settings are overrides of ``AGSAConfig``.
@@ -30,6 +30,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from agsa.config import AGSAConfig, EnvConfig, MapBlock, with_overrides
 from agsa.errors import ConfigError
 from app.core.counterbalance import latin_square_order
+from app.core.protocol_errors import KeyLines, Problem, format_problems, message
 from app.core.questionnaires import SHIPPED, Instrument, Item
 
 APP_ROOT = Path(__file__).resolve().parents[2]
@@ -305,7 +306,6 @@ class ProtocolModel(_Model):
         return v
 
 
-Problem = tuple[tuple[str | int, ...], str]
 
 
 def _cross_checks(m: ProtocolModel, base: Path) -> list[Problem]:
@@ -445,97 +445,23 @@ def load_protocol(path: str | Path) -> Protocol:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from None
-    lines = _KeyLines(text)
+    lines = KeyLines(text)
     try:
         model = ProtocolModel.model_validate(data)
     except ValidationError as exc:
-        probs: list[Problem] = [(tuple(e["loc"]), _message(e)) for e in exc.errors()]
+        probs: list[Problem] = [(tuple(e["loc"]), message(e)) for e in exc.errors()]
         # The cross-section checks need a valid model; the text files can be checked anyway.
         texts = data.get("texts") if isinstance(data.get("texts"), dict) else {}
         for key in ("consent", "instructions", "debriefing"):
             rel = texts.get(key)
             if isinstance(rel, str) and resolve_text(rel, path.parent) is None:
                 probs.append((("texts", key), f"file not found: {rel} (relative to {path.parent} or {APP_ROOT})"))
-        raise ConfigError(_format(path, probs, lines)) from None
+        raise ConfigError(format_problems(path, probs, lines)) from None
     probs = _cross_checks(model, path.parent)
     if probs:
-        raise ConfigError(_format(path, probs, lines))
+        raise ConfigError(format_problems(path, probs, lines))
     return Protocol(model=model, path=path, sha256=hashlib.sha256(raw_bytes).hexdigest(), text=text)
 
 
 def shipped_protocols() -> list[Path]:
     return sorted(PROTOCOL_DIR.glob("*.toml"))
-
-
-def _message(err: Any) -> str:
-    msg = str(err["msg"])
-    if err["type"] == "extra_forbidden":
-        return "unknown key (not part of the protocol schema)"
-    return msg.removeprefix("Value error, ")
-
-
-def _dotted(loc: tuple[str | int, ...]) -> str:
-    out = ""
-    for part in loc:
-        out += f"[{part}]" if isinstance(part, int) else (f".{part}" if out else str(part))
-    return out
-
-
-def _format(path: Path, probs: list[Problem], lines: _KeyLines) -> str:
-    rows = []
-    for loc, msg in probs:
-        # A nested validator (the devices' from_mapping) names its own dotted field: use it for the line.
-        inner = re.match(r"([A-Za-z_]+(?:\.[A-Za-z_]+)+)\b", msg)
-        key = tuple(inner.group(1).split(".")) if inner and loc and inner.group(1).startswith(f"{loc[0]}.") else loc
-        ln = lines.find(key)
-        rows.append(f"line {ln}: {_dotted(loc)}: {msg}" if ln else f"{_dotted(loc)}: {msg}")
-    head = f"{path}: {len(rows)} problem{'s' if len(rows) != 1 else ''}"
-    return head + "; " + "; ".join(rows) if len(rows) == 1 else head + "\n  " + "\n  ".join(rows)
-
-
-class _KeyLines:
-    """Map key paths of a TOML text to line numbers by a light scan (not a full parser)."""
-
-    _header = re.compile(r"^\s*(\[\[?)\s*([^\]]+?)\s*\]\]?\s*(#.*)?$")
-    _key = re.compile(r"^\s*([A-Za-z0-9_\-\.\"' ]+?)\s*=")
-
-    def __init__(self, text: str) -> None:
-        self.lines: dict[tuple[str | int, ...], int] = {}
-        counters: dict[tuple[str | int, ...], int] = {}
-        table: tuple[str | int, ...] = ()
-        for n, line in enumerate(text.splitlines(), start=1):
-            m = self._header.match(line)
-            if m:
-                parts = self._split(m.group(2))
-                prefix = self._resolve(parts[:-1], counters)
-                if m.group(1) == "[[":
-                    key = (*prefix, parts[-1])
-                    counters[key] = counters.get(key, -1) + 1
-                    table = (*key, counters[key])
-                else:
-                    table = (*prefix, parts[-1])
-                self.lines.setdefault(table, n)
-                continue
-            k = self._key.match(line)
-            if k and not line.lstrip().startswith("#"):
-                self.lines.setdefault((*table, *self._split(k.group(1))), n)
-
-    @staticmethod
-    def _split(dotted: str) -> list[str]:
-        return [p.strip().strip("\"'") for p in dotted.split(".")]
-
-    @staticmethod
-    def _resolve(parts: list[str], counters: dict[tuple[str | int, ...], int]) -> tuple[str | int, ...]:
-        # [conditions.overrides] inside [[conditions]] refers to the latest array element.
-        out: tuple[str | int, ...] = ()
-        for p in parts:
-            out = (*out, p)
-            if out in counters:
-                out = (*out, counters[out])
-        return out
-
-    def find(self, loc: tuple[str | int, ...]) -> int | None:
-        for cut in range(len(loc), 0, -1):
-            if loc[:cut] in self.lines:
-                return self.lines[loc[:cut]]
-        return None

@@ -58,32 +58,6 @@ _STEP_COLS = (
 _INSERT_STEP = f"INSERT OR REPLACE INTO steps ({', '.join(_STEP_COLS)}) VALUES ({', '.join('?' * len(_STEP_COLS))})"  # noqa: S608 - constant column list
 
 
-_SESSIONS = "SELECT session_id FROM sessions WHERE participant_id = :pid"
-_BLOCKS = f"SELECT block_id FROM blocks WHERE session_id IN ({_SESSIONS})"  # noqa: S608 - constant
-_CKPTS = (  # a checkpoint trained on this participant's data holds it too, even if another session made it
-    f"SELECT checkpoint_id FROM checkpoints WHERE block_id IN ({_BLOCKS}) UNION"  # noqa: S608 - constant
-    f" SELECT checkpoint_id FROM checkpoint_sessions WHERE session_id IN ({_SESSIONS})"
-)
-_WITHDRAW_SQL = (
-    f"DELETE FROM steps WHERE block_id IN ({_BLOCKS})",  # noqa: S608 - constant
-    f"DELETE FROM takeovers WHERE block_id IN ({_BLOCKS})",  # noqa: S608 - constant
-    f"DELETE FROM episodes WHERE block_id IN ({_BLOCKS})",  # noqa: S608 - constant
-    f"DELETE FROM training_progress WHERE block_id IN ({_BLOCKS})",  # noqa: S608 - constant
-    f"DELETE FROM evaluations WHERE block_id IN ({_BLOCKS})",  # noqa: S608 - constant
-    f"DELETE FROM answers WHERE session_id IN ({_SESSIONS})",  # noqa: S608 - constant
-    f"DELETE FROM pauses WHERE session_id IN ({_SESSIONS})",  # noqa: S608 - constant
-    f"DELETE FROM device_events WHERE session_id IN ({_SESSIONS})",  # noqa: S608 - constant
-    f"DELETE FROM consent WHERE session_id IN ({_SESSIONS})",  # noqa: S608 - constant
-    f"DELETE FROM notes WHERE participant_id = :pid OR session_id IN ({_SESSIONS})",  # noqa: S608 - constant
-    "DELETE FROM files WHERE participant_id = :pid",
-    f"DELETE FROM blocks WHERE session_id IN ({_SESSIONS})",  # noqa: S608 - constant
-    "DELETE FROM sessions WHERE participant_id = :pid",
-    "DELETE FROM export_participants WHERE participant_id = :pid",
-    "DELETE FROM participants WHERE participant_id = :pid",
-)
-"""Withdrawal, child tables first; each statement takes the participant ID as :pid."""
-
-
 def utc_now() -> str:
     """ISO-8601 UTC time with milliseconds, the format of every *_utc column."""
     return datetime.now(UTC).isoformat(timespec="milliseconds")
@@ -170,6 +144,16 @@ class StudyStore:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+    @property
+    def lock(self) -> threading.RLock:
+        """The store's lock, for app.core modules that run their own transaction (withdrawal)."""
+        return self._lock  # type: ignore[return-value]
+
+    @property
+    def conn(self) -> sqlite3.Connection:
+        """The connection (autocommit mode); use only with ``lock`` held and explicit BEGIN/COMMIT."""
+        return self._conn
 
     def integrity_check(self) -> str:
         with self._lock:
@@ -358,6 +342,10 @@ class StudyStore:
     def pending_steps(self) -> int:
         with self._lock:
             return len(self._steps)
+
+    def flush_locked(self) -> None:
+        """Flush with the lock already held (for app.core.withdrawal)."""
+        self._flush_locked()
 
     def _flush_locked(self) -> None:
         if not self._steps:
@@ -573,54 +561,9 @@ class StudyStore:
 
     def withdraw(self, participant_id: str, reason: str = "") -> dict[str, Any]:
         """Delete every row and file of a participant; leave a tombstone naming the exports that held them."""
-        if not self.participant(participant_id):
-            raise UserError(f"unknown participant {participant_id}")
-        with self._lock:
-            self._flush_locked()
-            files = [r["path"] for r in self.query(
-                "SELECT c.path FROM checkpoints c JOIN blocks b ON b.block_id = c.block_id"
-                " JOIN sessions s ON s.session_id = b.session_id WHERE s.participant_id = ?"
-                " UNION SELECT c.path FROM checkpoints c JOIN checkpoint_sessions cs ON cs.checkpoint_id = c.checkpoint_id"
-                " JOIN sessions s ON s.session_id = cs.session_id WHERE s.participant_id = ?"
-                " UNION SELECT path FROM files WHERE participant_id = ?",
-                (participant_id, participant_id, participant_id))]
-            exports = self.query(
-                "SELECT e.export_id, e.out_path, e.created_utc FROM exports e JOIN export_participants ep"
-                " ON ep.export_id = e.export_id WHERE ep.participant_id = ? ORDER BY e.export_id", (participant_id,))
-            number = self.participant(participant_id)["number"]  # type: ignore[index]
-            ckpts = [(r["checkpoint_id"],) for r in self.query(_CKPTS, {"pid": participant_id})]
-            rows = 0
-            self._conn.execute("BEGIN")
-            try:
-                for sql in ("DELETE FROM checkpoint_sessions WHERE checkpoint_id = ?",
-                            "DELETE FROM checkpoints WHERE checkpoint_id = ?"):
-                    rows += sum(self._conn.execute(sql, c).rowcount for c in ckpts)
-                # Children first, explicitly, so the tombstone can say how many rows went (the
-                # ON DELETE CASCADE clauses are a safety net, not the mechanism).
-                for sql in _WITHDRAW_SQL:
-                    rows += self._conn.execute(sql, {"pid": participant_id}).rowcount
-                self._conn.execute(
-                    "INSERT INTO withdrawals (participant_id, number, withdrawn_utc, reason, exports, rows_deleted)"
-                    " VALUES (?, ?, ?, ?, ?, ?)",
-                    (participant_id, number, utc_now(), reason, json.dumps(exports), rows))
-                self._conn.execute("COMMIT")
-            except BaseException:
-                self._conn.execute("ROLLBACK")
-                raise
-            removed = []
-            for f in files:
-                p = Path(f)
-                try:
-                    if p.is_file():
-                        p.unlink()
-                        removed.append(f)
-                except OSError as exc:
-                    log.warning("could not delete %s of withdrawn %s: %s", f, participant_id, exc)
-            self._conn.execute("UPDATE withdrawals SET files_deleted = ? WHERE participant_id = ?",
-                               (json.dumps(removed), participant_id))
-        tomb = self.tombstone(participant_id)
-        assert tomb is not None
-        return tomb
+        from app.core.withdrawal import withdraw
+
+        return withdraw(self, participant_id, reason)
 
     def tombstone(self, participant_id: str) -> dict[str, Any] | None:
         row = self.query_one("SELECT * FROM withdrawals WHERE participant_id = ?", (participant_id,))

@@ -1,0 +1,103 @@
+"""Withdrawal: a participant's rows and files are deleted; a tombstone records what was done.
+
+Data already exported cannot be recalled, so the tombstone names every earlier export
+that held the participant's data (the ``exports`` / ``export_participants`` tables), with
+the time, the reason, how many rows went and which files were removed. A checkpoint
+trained on the participant's data holds it too and is deleted, even when another
+session made it. The participant's ID and number are retired (never reused).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from agsa.errors import UserError
+
+if TYPE_CHECKING:
+    from app.core.storage import StudyStore
+
+log = logging.getLogger("app.core.withdrawal")
+
+_SESSIONS = "SELECT session_id FROM sessions WHERE participant_id = :pid"
+_BLOCKS = f"SELECT block_id FROM blocks WHERE session_id IN ({_SESSIONS})"  # noqa: S608 - constant
+_CKPTS = (  # a checkpoint trained on this participant's data holds it too, even if another session made it
+    f"SELECT checkpoint_id FROM checkpoints WHERE block_id IN ({_BLOCKS}) UNION"  # noqa: S608 - constant
+    f" SELECT checkpoint_id FROM checkpoint_sessions WHERE session_id IN ({_SESSIONS})"
+)
+_WITHDRAW_SQL = (
+    f"DELETE FROM steps WHERE block_id IN ({_BLOCKS})",  # noqa: S608 - constant
+    f"DELETE FROM takeovers WHERE block_id IN ({_BLOCKS})",  # noqa: S608 - constant
+    f"DELETE FROM episodes WHERE block_id IN ({_BLOCKS})",  # noqa: S608 - constant
+    f"DELETE FROM training_progress WHERE block_id IN ({_BLOCKS})",  # noqa: S608 - constant
+    f"DELETE FROM evaluations WHERE block_id IN ({_BLOCKS})",  # noqa: S608 - constant
+    f"DELETE FROM answers WHERE session_id IN ({_SESSIONS})",  # noqa: S608 - constant
+    f"DELETE FROM pauses WHERE session_id IN ({_SESSIONS})",  # noqa: S608 - constant
+    f"DELETE FROM device_events WHERE session_id IN ({_SESSIONS})",  # noqa: S608 - constant
+    f"DELETE FROM consent WHERE session_id IN ({_SESSIONS})",  # noqa: S608 - constant
+    f"DELETE FROM notes WHERE participant_id = :pid OR session_id IN ({_SESSIONS})",  # noqa: S608 - constant
+    "DELETE FROM files WHERE participant_id = :pid",
+    f"DELETE FROM blocks WHERE session_id IN ({_SESSIONS})",  # noqa: S608 - constant
+    "DELETE FROM sessions WHERE participant_id = :pid",
+    "DELETE FROM export_participants WHERE participant_id = :pid",
+    "DELETE FROM participants WHERE participant_id = :pid",
+)
+"""Withdrawal, child tables first; each statement takes the participant ID as :pid."""
+
+
+
+
+def withdraw(store: StudyStore, participant_id: str, reason: str = "") -> dict[str, Any]:
+    """Delete every row and file of a participant in one transaction; return the tombstone."""
+    from app.core.storage import utc_now
+
+    if not store.participant(participant_id):
+        raise UserError(f"unknown participant {participant_id}")
+    with store.lock:
+        store.flush_locked()
+        files = [r["path"] for r in store.query(
+            "SELECT c.path FROM checkpoints c JOIN blocks b ON b.block_id = c.block_id"
+            " JOIN sessions s ON s.session_id = b.session_id WHERE s.participant_id = ?"
+            " UNION SELECT c.path FROM checkpoints c JOIN checkpoint_sessions cs ON cs.checkpoint_id = c.checkpoint_id"
+            " JOIN sessions s ON s.session_id = cs.session_id WHERE s.participant_id = ?"
+            " UNION SELECT path FROM files WHERE participant_id = ?",
+            (participant_id, participant_id, participant_id))]
+        exports = store.query(
+            "SELECT e.export_id, e.out_path, e.created_utc FROM exports e JOIN export_participants ep"
+            " ON ep.export_id = e.export_id WHERE ep.participant_id = ? ORDER BY e.export_id", (participant_id,))
+        number = store.participant(participant_id)["number"]  # type: ignore[index]
+        ckpts = [(r["checkpoint_id"],) for r in store.query(_CKPTS, {"pid": participant_id})]
+        rows = 0
+        store.conn.execute("BEGIN")
+        try:
+            for sql in ("DELETE FROM checkpoint_sessions WHERE checkpoint_id = ?",
+                        "DELETE FROM checkpoints WHERE checkpoint_id = ?"):
+                rows += sum(store.conn.execute(sql, c).rowcount for c in ckpts)
+            # Children first, explicitly, so the tombstone can say how many rows went (the
+            # ON DELETE CASCADE clauses are a safety net, not the mechanism).
+            for sql in _WITHDRAW_SQL:
+                rows += store.conn.execute(sql, {"pid": participant_id}).rowcount
+            store.conn.execute(
+                "INSERT INTO withdrawals (participant_id, number, withdrawn_utc, reason, exports, rows_deleted)"
+                " VALUES (?, ?, ?, ?, ?, ?)",
+                (participant_id, number, utc_now(), reason, json.dumps(exports), rows))
+            store.conn.execute("COMMIT")
+        except BaseException:
+            store.conn.execute("ROLLBACK")
+            raise
+        removed = []
+        for f in files:
+            p = Path(f)
+            try:
+                if p.is_file():
+                    p.unlink()
+                    removed.append(f)
+            except OSError as exc:
+                log.warning("could not delete %s of withdrawn %s: %s", f, participant_id, exc)
+        store.conn.execute("UPDATE withdrawals SET files_deleted = ? WHERE participant_id = ?",
+                           (json.dumps(removed), participant_id))
+    tomb = store.tombstone(participant_id)
+    assert tomb is not None
+    return tomb
