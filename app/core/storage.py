@@ -88,7 +88,10 @@ class StudyStore:
         if synchronous not in ("FULL", "NORMAL"):
             raise ValueError(f"synchronous must be FULL or NORMAL, got {synchronous!r}")
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise UserError(f"cannot create the folder of the study database {self.path}: {exc.strerror}") from None
         self.flush_interval_s = float(flush_interval_s)
         self._lock = threading.RLock()
         try:
@@ -180,10 +183,13 @@ class StudyStore:
     # -- participants ---------------------------------------------------------------
     @staticmethod
     def check_participant_id(participant_id: str, pattern: str = DEFAULT_ID_PATTERN) -> str:
+        """The protocol's pattern, and always a BIDS label (letters and digits): IDs become folder names."""
         if not isinstance(participant_id, str) or not re.fullmatch(pattern, participant_id):
             raise UserError(
                 f"participant ID {participant_id!r} does not match {pattern}: use a pseudonymous code, never a name"
             )
+        if not re.fullmatch(r"[A-Za-z0-9]{1,64}", participant_id):
+            raise UserError(f"participant ID {participant_id!r} must be letters and digits only (a BIDS label)")
         return participant_id
 
     def add_participant(

@@ -124,6 +124,14 @@ def test_injection_attempts_are_stored_verbatim_and_harmless(study_store: StudyS
     assert {"participants", "notes", "steps", "sessions"} <= tables
     # The participant ID in a lookup is a value, not SQL.
     assert study_store.participant("P001' OR '1'='1") is None
+    with pytest.raises(UserError, match="unknown participant"):
+        study_store.withdraw("P001' OR '1'='1")
+    assert study_store.participant("P001") is not None
+    # Even a lab's permissive pattern cannot let an ID become a path or SQL: BIDS labels only.
+    for pid in ("../../etc", "P1';--", "P1/x"):
+        with pytest.raises(UserError, match="letters and digits only"):
+            study_store.add_participant(pid, 50, "pilot", ["agsa"], pattern=r"^\S+$")
+    assert len(study_store.participants()) == 1
 
 
 def test_duplicate_participant_and_number(study_store: StudyStore, pilot) -> None:
