@@ -1,7 +1,8 @@
-"""Small pieces the baseline learners and gates share: MLPs, a demonstration buffer, numpy/torch crossing.
+"""Small pieces the baseline learners and gates share: MLPs, batches, numpy/torch crossing, buffer reads.
 
-The baselines are deliberately self-contained (torch only, no simulator): each can be unit-tested on
-synthetic data, and the conditions in ``agsa/baselines/conditions.py`` wire them into the loop.
+Every learner has ``update_batch(...)`` on explicit minibatches (unit-tested on synthetic data with
+``DemoBuffer``) and ``update_from_buffers(...)``, the trainer's hook, which samples the loop's
+buffers through ``human_demos`` / ``all_transitions``.
 """
 
 from __future__ import annotations
@@ -32,23 +33,6 @@ def as_batch(x: np.ndarray) -> torch.Tensor:
     """One observation (or a stack of them) as a float32 batch tensor."""
     t = torch.as_tensor(np.asarray(x, dtype=np.float32))
     return t.unsqueeze(0) if t.dim() == 1 else t
-
-
-def seed_torch(seed: int) -> torch.Generator:
-    """A torch generator for one network's initialisation, so two seeds give two different nets."""
-    g = torch.Generator()
-    g.manual_seed(int(seed))
-    return g
-
-
-def init_module(module: nn.Module, gen: torch.Generator) -> None:
-    """Re-initialise every Linear layer from an explicit generator (torch's default init uses the global RNG)."""
-    for m in module.modules():
-        if isinstance(m, nn.Linear):
-            bound = 1.0 / np.sqrt(m.in_features)
-            with torch.no_grad():
-                m.weight.uniform_(-bound, bound, generator=gen)
-                m.bias.uniform_(-bound, bound, generator=gen)
 
 
 class DemoBatch(NamedTuple):

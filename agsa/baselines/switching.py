@@ -1,9 +1,7 @@
-"""Gates that use no model: DAgger's random switching and BC's participant-only driving.
-
-- DAgger (Appendix C.2): "No gating agent is involved, with random control switches between the
-  learning agent and the neural policy." At each agent step a switch to a T-step participant
-  segment happens with probability ``switch_prob``, from the generator passed in.
-- BC: the participant drives all the time; the learner only watches and imitates.
+"""DAgger's gate, which uses no model (Appendix C.2): "No gating agent is involved, with random control
+switches between the learning agent and the neural policy." At each agent step a switch to a T-step
+participant segment happens with probability ``switch_prob``, from the generator passed in.
+(BC needs no gate: the participant always drives, ``Condition.takeover_rule``.)
 """
 
 from __future__ import annotations
@@ -38,21 +36,3 @@ class RandomSwitchGate:
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.rng.bit_generator.state = state["rng"]
-
-
-class AlwaysHumanGate:
-    """BC's gate: the participant is always in control."""
-
-    name = "always-human"
-
-    def decide(self, obs: np.ndarray, agent_action: np.ndarray, env_step: int) -> GateDecision:
-        return GateDecision(True, 1.0)
-
-    def load_weights(self, weights: dict[str, Any]) -> None:
-        return None
-
-    def state_dict(self) -> dict[str, Any]:
-        return {}
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        return None

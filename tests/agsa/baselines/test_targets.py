@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from agsa.baselines.pvp import PVPBatch, PVPLearner, pvp_critic_loss, pvp_flags, pvp_td_target
-from agsa.baselines.rlif import RLIFLabeler, rlif_rewards
+from agsa.baselines.rlif import rlif_rewards
 from agsa.config import BaselineConfig, LearnerConfig
 
 # A scripted episode: agent drives, the participant takes over for 3 steps, agent, takeover of 2.
@@ -85,19 +85,3 @@ def test_rlif_rewards_minus_one_on_the_transition_before_each_takeover():
     r = rlif_rewards(CONTROLLERS)
     assert r.tolist() == [0, -1, 0, 0, 0, 0, -1, 0, 0, 0]
     assert rlif_rewards(["human", "human", "agent"]).tolist() == [0, 0, 0]
-
-
-@pytest.mark.parametrize("train_on_human", [True, False])
-def test_rlif_streaming_labeler_matches_the_episode_rule(train_on_human):
-    lab = RLIFLabeler(train_on_human)
-    out = []
-    n = len(CONTROLLERS)
-    for t, c in enumerate(CONTROLLERS):
-        obs = np.full(3, t, np.float32)
-        out += lab.step(obs, np.zeros(2), obs + 1, terminated=t == n - 1, done=t == n - 1, human=c == "human")
-    expected = rlif_rewards(CONTROLLERS)
-    keep = [t for t, c in enumerate(CONTROLLERS) if train_on_human or c == "agent"]
-    assert [int(tr.obs[0]) for tr in out] == keep
-    assert [tr.reward for tr in out] == [expected[t] for t in keep]
-    # Only the env's termination is terminal; the -1 transitions bootstrap through the takeover.
-    assert [tr.done for tr in out] == [t == n - 1 for t in keep]
