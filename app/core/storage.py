@@ -254,6 +254,9 @@ class StudyStore:
         self.own_sessions.add(session_id)
 
     def set_session_state(self, session_id: int, state: str, status: str | None = None) -> None:
+        """Record the state machine's state (and optionally the status; 'interrupted' makes it resumable here)."""
+        if status == "interrupted":
+            self.own_sessions.discard(session_id)  # left by this process: list it for resuming
         if status is None:
             self._write("UPDATE sessions SET state = ? WHERE session_id = ?", (state, session_id))
         else:

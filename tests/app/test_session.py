@@ -166,3 +166,16 @@ def test_completed_session_cannot_be_resumed(study_store: StudyStore, pilot) -> 
     complete_session(s, 5)
     with pytest.raises(UserError, match="only interrupted sessions"):
         StudySession.resume(study_store, pilot, s.session_id)
+
+
+def test_session_left_in_this_process_is_listed_for_resume(study_store: StudyStore, pilot) -> None:
+    s = StudySession.new(study_store, pilot, "P001", "0.1.0")
+    s.give_consent(True, {})
+    s.instructions_done()
+    s.start_block()
+    assert study_store.interrupted_sessions() == []  # running here, not interrupted
+    study_store.set_session_state(s.session_id, s.state.value, "interrupted")  # the app quit the session
+    (row,) = study_store.interrupted_sessions()
+    s2 = StudySession.resume(study_store, pilot, row["session_id"])
+    assert s2.state == SessionState.READY and s2.next_block.attempt == 2
+    assert study_store.interrupted_sessions() == []
