@@ -20,7 +20,7 @@ import hashlib
 import importlib
 import re
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from functools import cached_property
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -60,6 +60,10 @@ def known_methods() -> tuple[str, ...]:
     names = getattr(mod, "condition_names", None)
     registered = list(names()) if callable(names) else list(getattr(mod, "CONDITIONS", {}))
     return tuple(dict.fromkeys([*registered, *FALLBACK_METHODS]))
+
+
+_MAP_DEFAULTS = {f.name: f for f in fields(MapBlock)}
+"""Map-block defaults come from agsa/config.py, not repeated here."""
 
 
 class _Model(BaseModel):
@@ -153,8 +157,8 @@ class OrderSection(_Model):
 class MapsSection(_Model):
     start_seed: Annotated[int, Field(ge=0)]
     num_scenarios: Annotated[int, Field(ge=1)]
-    traffic_density: Annotated[float, Field(ge=0.0, le=1.0)] = 0.05
-    accident_prob: Annotated[float, Field(ge=0.0, le=1.0)] = 0.8
+    traffic_density: Annotated[float, Field(ge=0.0, le=1.0)] = _MAP_DEFAULTS["traffic_density"].default
+    accident_prob: Annotated[float, Field(ge=0.0, le=1.0)] = _MAP_DEFAULTS["accident_prob"].default
 
     def block(self) -> MapBlock:
         return MapBlock(self.start_seed, self.num_scenarios, self.traffic_density, self.accident_prob)
@@ -165,7 +169,7 @@ class EnvironmentSection(_Model):
 
     train_maps: MapsSection
     test_maps: MapsSection
-    horizon: Annotated[int, Field(ge=10)] = 1000
+    horizon: Annotated[int, Field(ge=10)] = EnvConfig().horizon
     control_hz: Annotated[float, Field(gt=0.0, le=100.0)] = 10.0
     """Control steps per wall-clock second at speed-up 1 (MetaDrive step = 0.1 s -> 10 Hz is real time)."""
     speedup: Annotated[float, Field(gt=0.0, le=10.0)] = 1.0

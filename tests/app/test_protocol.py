@@ -190,3 +190,16 @@ def test_structure_and_missing_file_reported_together(tmp_path: Path) -> None:
     text = GOOD.replace("takeover_steps = 4", "takeover_steps = -1").replace("assets/consent_v1.md", "nope.md")
     msg = problems(tmp_path, text)
     assert "2 problems" in msg and "conditions[0].takeover_steps" in msg and "texts.consent: file not found" in msg
+
+
+def test_readme_documents_every_schema_field() -> None:
+    from app.core import protocol as P
+
+    readme = (P.PROTOCOL_DIR / "README.md").read_text()
+    for model in (P.StudySection, P.Condition, P.OrderSection, P.EnvironmentSection, P.MapsSection,
+                  P.LatencySection, P.BlocksSection, P.TextsSection, P.QuestionnairesSection, P.InstrumentSpec,
+                  P.LikertItemSpec, P.ProtocolModel):
+        for name in model.model_fields:
+            mentioned = any(form in readme for form in (f"`{name}`", f"[{name}]", f"`*_maps.{name}`",
+                                                        f".{name}]`", f".{name}]]`", f"`{name} ="))
+            assert mentioned, f"{model.__name__}.{name} missing from study_protocols/README.md"
