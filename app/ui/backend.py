@@ -1,52 +1,35 @@
-"""The app's link to the study core: session records, block construction, event recording.
+"""The app's link to the study core: ``StudySession`` for the sequence, ``Recorder`` for events.
 
-This is a thin adapter, not logic of its own: it calls ``StudyStore`` for every record,
-``Protocol`` for every setting, and builds each block from the AGSA core exactly as the
-headless runner does (``Trainer`` -> ``make_agents`` -> ``InteractionLoop``). It exists so
-that the Qt screens talk to one object; when app/core/session.py's state machine and
-app/core/recorder.py are available the screens keep this interface.
-
-Resuming restarts at a block boundary (jsPsych's recommendation): blocks recorded as
-completed are skipped, an interrupted block is run again as a new attempt.
+A thin adapter, no logic of its own: the session state machine (app/core/session.py)
+decides what comes next and records every transition; the recorder writes the loop's
+events; each block is built from the AGSA core exactly as the headless runner does
+(``Trainer`` -> ``make_agents`` -> ``InteractionLoop``). The screens talk to this one object.
 """
 
 from __future__ import annotations
 
-import hashlib
 import logging
-import time
 from dataclasses import asdict, dataclass, is_dataclass
 from typing import Any
 
 from agsa.conditions import get_condition
 from app.core.protocol import Protocol
 from app.core.questionnaires import Instrument, make_answer
+from app.core.recorder import Recorder
+from app.core.session import BlockPlan, SessionState, StudySession
 
 log = logging.getLogger("app.ui.backend")
 APP_VERSION = "0.1.0"
 
 
-@dataclass(frozen=True)
-class BlockPlan:
-    """One block of the session, in order."""
-
-    index: int
-    kind: str
-    """'practice' or 'condition'."""
-    condition: str
-    """Protocol condition name."""
-    env_steps: int
-    label: str
-
-
 @dataclass
 class BlockRuntime:
-    """What runs one block: the core objects and the block's database row."""
+    """What runs one block: the core objects and the block's plan (with its database id)."""
 
     plan: BlockPlan
-    block_id: int
     trainer: Any
     loop: Any
+    recorder: Recorder
     human_gated: bool
     updates_per_step: float
     train: bool
@@ -57,6 +40,13 @@ def _plain(obj: Any) -> dict[str, Any]:
     return asdict(obj) if is_dataclass(obj) else dict(obj)
 
 
+def block_label(session: StudySession, plan: BlockPlan) -> str:
+    if plan.kind == "practice":
+        return "Practice"
+    n = sum(1 for p in session.plans if p.kind == "condition")
+    return f"Block {plan.index} of {n}"
+
+
 class SessionBackend:
     """One session of one participant, from consent to the closing screen."""
 
@@ -64,28 +54,24 @@ class SessionBackend:
                  seed: int = 0, session_id: int | None = None, env_factory: Any = None) -> None:
         self.store = store
         self.protocol = protocol
-        self.participant_id = participant_id
-        self.operator = operator
         self.seed = seed
         self.env: Any = None
         self.env_factory = env_factory
         """protocol -> DrivingEnv; the window shares one env across sessions (MetaDrive: one per process)."""
-        self.session_id = session_id
         self.block: BlockRuntime | None = None
-        self._takeover_id: int | None = None
-        self._pause_id: int | None = None
         self.resumed = session_id is not None
         if session_id is None:
-            p = protocol
-            self.session_id = store.start_session(participant_id, p.name, p.model.study.version, p.sha256, p.text,
-                                                  APP_VERSION, operator)
+            self.session = StudySession.new(store, protocol, participant_id, APP_VERSION, operator=operator)
         else:
-            store.claim_session(session_id)
-        self.set_state("started" if not self.resumed else "resumed")
+            self.session = StudySession.resume(store, protocol, session_id)
+        self.participant_id = self.session.participant_id
+        self.session_id = self.session.session_id
+        self.block_overrides: dict[str, int] = {}
+        """'practice' / 'condition' -> env steps (launch options for demos and tests)."""
 
-    # -- session ------------------------------------------------------------------------------
-    def set_state(self, state: str) -> None:
-        self.store.set_session_state(self.session_id, state, "running")
+    @property
+    def state(self) -> SessionState:
+        return self.session.state
 
     def add_note(self, text: str) -> None:
         if text:
@@ -93,45 +79,40 @@ class SessionBackend:
 
     @property
     def consent_text(self) -> str:
-        return self.protocol.read_text("consent")
-
-    def has_consent(self) -> bool:
-        return any(c["agreed"] for c in self.store.consents(self.session_id))
+        return self.session.consent_text()
 
     def record_consent(self, agreed: bool) -> None:
-        text = self.consent_text
-        self.store.record_consent(self.session_id, self.protocol.model.texts.consent_version,
-                                  hashlib.sha256(text.encode("utf-8")).hexdigest(), agreed)
-        if not agreed:  # declining ends the session; only the refusal itself is kept
-            self.store.end_session(self.session_id, status="declined")
+        self.session.give_consent(agreed)
 
-    def finish(self, status: str = "completed") -> None:
+    def instructions_done(self) -> None:
+        if self.session.state == SessionState.INSTRUCTIONS:
+            self.session.instructions_done()
+
+    def finish(self) -> None:
         self.store.flush()
-        self.store.end_session(self.session_id, status=status)
+        self.session.finish()
 
     def interrupt(self) -> None:
-        """Leave the session resumable (quit mid-session)."""
+        """Leave the session resumable (quit mid-session): the running block restarts on resume."""
+        if self.block is not None:
+            self.block.recorder.detach()
+            self.block = None
         self.store.flush()
-        self.store.set_session_state(self.session_id, "interrupted", "interrupted")
+        if self.session.state not in (SessionState.COMPLETED, SessionState.DECLINED, SessionState.ABORTED):
+            self.store.set_session_state(self.session_id, self.session.state.value, "interrupted")
 
     # -- blocks -------------------------------------------------------------------------------
-    def order(self) -> list[str]:
-        row = self.store.participant(self.participant_id)
-        return list(row["condition_order"]) if row else self.protocol.conditions
+    def next_block(self) -> BlockPlan | None:
+        plan = self.session.next_block
+        if plan is None:
+            return None
+        n = self.block_overrides.get(plan.kind)
+        if n is not None and n != plan.env_steps:
+            from dataclasses import replace
 
-    def plan(self) -> list[BlockPlan]:
-        b = self.protocol.model.blocks
-        order = self.order()
-        plans: list[BlockPlan] = []
-        if b.practice_steps > 0:
-            plans.append(BlockPlan(0, "practice", order[0], b.practice_steps, "Practice"))
-        for i, c in enumerate(order, 1):
-            plans.append(BlockPlan(len(plans), "condition", c, b.env_steps, f"Block {i} of {len(order)}"))
-        return plans
-
-    def remaining(self) -> list[BlockPlan]:
-        done = {(r["block_index"], r["kind"]) for r in self.store.blocks(self.session_id) if r["status"] == "completed"}
-        return [p for p in self.plan() if (p.index, p.kind) not in done]
+            plan = replace(plan, env_steps=int(n))
+            self.session.plans[self.session.blocks_done] = plan
+        return plan
 
     def ensure_env(self) -> Any:
         if self.env is None:
@@ -143,87 +124,71 @@ class SessionBackend:
                 self.env = DrivingEnv(self.protocol.env_config(), split="train", seed=self.seed)
         return self.env
 
-    def start_block(self, plan: BlockPlan, participant: Any) -> BlockRuntime:
+    def human_gated(self, plan: BlockPlan) -> bool:
+        return get_condition(self.protocol.condition(plan.condition).method_name).human_gated
+
+    def start_block(self, participant: Any) -> BlockRuntime:
         from agsa.loop import InteractionLoop
         from agsa.trainer import Trainer
 
+        self.next_block()  # apply launch overrides before the session records the budget
+        plan = self.session.start_block()
         env = self.ensure_env()
-        proto_cond = self.protocol.condition(plan.condition)
-        cond = get_condition(proto_cond.method_name)
+        cond = get_condition(self.protocol.condition(plan.condition).method_name)
         cfg = cond.config(self.protocol.agsa_config(plan.condition))
         seed = self.seed * 1000 + plan.index
         trainer = Trainer(env.obs_dim, env.act_dim, cfg, cond, seed)
+        if plan.checkpoint:
+            self._load_checkpoint(trainer, plan.checkpoint)
         agents = trainer.make_agents(seed)
         loop = InteractionLoop(env, agents, trainer.buffers, cfg, participant, cond)
-        attempts = [r for r in self.store.blocks(self.session_id) if r["block_index"] == plan.index]
-        block_id = self.store.start_block(self.session_id, plan.index, plan.kind, plan.condition, plan.env_steps,
-                                          attempt=len(attempts) + 1,
-                                          resumed_from_block=attempts[-1]["block_id"] if attempts else None)
-        self.block = BlockRuntime(plan, block_id, trainer, loop, cond.human_gated, cfg.updates_per_step,
+        recorder = Recorder(self.store, plan.block_id, step_offset=plan.start_env_step)
+        self.block = BlockRuntime(plan, trainer, loop, recorder, cond.human_gated, cfg.updates_per_step,
                                   train=plan.kind != "practice")
-        self._takeover_id = None
-        self.set_state(f"block:{plan.index}")
         return self.block
 
-    def end_block(self, status: str = "completed", env_steps_done: int | None = None) -> None:
+    def _load_checkpoint(self, trainer: Any, ckpt: dict[str, Any]) -> None:
+        try:
+            from agsa.checkpoint import load_checkpoint
+
+            load_checkpoint(ckpt["path"], trainer)
+        except Exception as exc:  # a damaged checkpoint restarts the block from scratch, loudly
+            log.error("could not load checkpoint %s (%s); the block restarts from scratch", ckpt.get("path"), exc)
+            self.add_note(f"checkpoint {ckpt.get('checkpoint_id')} could not be loaded: {exc}")
+
+    def end_block(self, env_steps_done: int) -> None:
         if self.block is None:
             return
-        self.store.flush()
-        self.store.end_block(self.block.block_id, status=status, env_steps_done=env_steps_done)
+        self.block.recorder.detach()
         self.block = None
+        self.session.finish_block(env_steps_done)
 
-    # -- recording (what app/core/recorder.py will do) ------------------------------------------
     def record_events(self, events: list) -> None:
-        blk = self.block
-        if blk is None:
-            return
-        bid = blk.block_id
-        for ev in events:
-            kind = type(ev).__name__
-            if kind == "StepRecord":
-                self.store.add_step(bid, ev, t_mono=time.monotonic())
-            elif kind == "TakeoverRequested":
-                self._takeover_id = self.store.add_takeover_request(bid, ev.env_step, ev.tendency)
-            elif kind == "SegmentFinished":
-                if self._takeover_id is not None:
-                    self.store.finish_takeover(self._takeover_id, ev.segment, ev.start_step, ev.end_step,
-                                               ev.evaluation, ev.evaluation_rt_s, ev.preference, ev.preference_rt_s)
-                    self._takeover_id = None
-            elif kind == "EpisodeEnded":
-                d = _plain(ev)
-                d["return_"] = d.get("episodic_return", 0.0)
-                d["cost"] = d.get("episodic_cost", 0.0)
-                self.store.add_episode(bid, d)
+        if self.block is not None:
+            self.block.recorder.record_all(events)
 
     def record_training(self, env_step: int, stats: Any) -> None:
         if self.block is not None:
-            self.store.add_training_progress(self.block.block_id, env_step, _plain(stats))
+            self.store.add_training_progress(self.block.plan.block_id, env_step, _plain(stats))
 
-    def start_pause(self, by: str) -> None:
-        if self._pause_id is None:
-            self._pause_id = self.store.start_pause(self.session_id, self.block.block_id if self.block else None, by)
+    def pause(self, by: str) -> None:
+        if not self.session.paused:
+            self.session.pause(by)
 
-    def end_pause(self) -> None:
-        if self._pause_id is not None:
-            self.store.end_pause(self._pause_id)
-            self._pause_id = None
+    def resume_pause(self) -> None:
+        if self.session.paused:
+            self.session.resume_pause()
 
-    def record_questionnaire(self, inst: Instrument, answers: dict[str, int], meta: dict[str, Any],
-                             block: BlockPlan | None) -> None:
+    # -- questionnaires -------------------------------------------------------------------------
+    def pending_instrument(self) -> Instrument | None:
+        pending = self.session.pending_instruments
+        return pending[0] if pending else None
+
+    def submit_questionnaire(self, inst: Instrument, answers: dict[str, int], meta: dict[str, Any]) -> None:
         order = meta.get("order", [it.id for it in inst.items])
         rts = meta.get("rt_s", {})
         rows = [make_answer(inst, iid, answers[iid], order.index(iid), rts.get(iid)) for iid in order]
-        block_id = None
-        if block is not None:
-            done = [r for r in self.store.blocks(self.session_id) if r["block_index"] == block.index]
-            block_id = done[-1]["block_id"] if done else None
-        self.store.add_answers(self.session_id, block_id, block.condition if block else None, rows)
-
-    def questionnaire_done(self, inst_id: str, block: BlockPlan | None) -> bool:
-        """Resuming: was this instrument already answered for this block?"""
-        cond = block.condition if block else None
-        return any(a["instrument_id"] == inst_id and a["condition"] == cond
-                   for a in self.store.answers(self.session_id))
+        self.session.submit_questionnaire(inst.id, rows)
 
     def close(self) -> None:
         if self.env is not None and self.env_factory is None:  # a shared env is closed by its owner

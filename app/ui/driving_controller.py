@@ -114,6 +114,9 @@ class DrivingController(QObject):
 
     # -- lifecycle --------------------------------------------------------------------------
     def start(self) -> None:
+        started = getattr(self.loop, "ensure_started", None)
+        if started is not None:  # reset the road so the first frame shows it before any step
+            self.sig_events.emit(list(started()))
         self._enter("agent")
         self.render()
         self.timer.start()

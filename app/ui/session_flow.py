@@ -10,13 +10,13 @@ consent if it was given, and blocks and questionnaires already completed.
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable
 from typing import Any
 
 from PySide6.QtCore import QObject, Signal
 
 from app.core.questionnaires import Instrument
-from app.ui.backend import BlockPlan, SessionBackend
+from app.core.session import BlockPlan, SessionState
+from app.ui.backend import SessionBackend, block_label
 from app.ui.driving_controller import BlockSpec, DrivingController
 from app.ui.participant import ScreenParticipant
 from app.ui.settings import UiSettings
@@ -57,42 +57,38 @@ class SessionFlow(QObject):
         self.participant = ScreenParticipant()
         self.controller: DrivingController | None = None
         self.training: TrainingThread | None = None
-        self.steps: list[Callable[[], None]] = []
         self.current_block: BlockPlan | None = None
         self.done = False
         self._train_reports = 0
 
-    # -- sequencing -----------------------------------------------------------------------------
+    # -- sequencing (the study core's state machine decides what comes next) ------------------
     def start(self) -> None:
-        b = self.backend
-        proto = b.protocol
-        if not (b.resumed and b.has_consent()):
-            self.steps.append(self.show_consent)
-        self.steps.append(self.show_instructions)
-        for plan in b.remaining():
-            plan = self._override(plan)
-            self.steps.append(lambda p=plan: self.show_block_intro(p))
-            self.steps.append(lambda p=plan: self.drive(p))
-            if plan.kind == "condition":
-                for inst in proto.after_block_instruments():
-                    self.steps.append(lambda i=inst, p=plan: self.ask(i, p))
-        for inst in proto.after_session_instruments():
-            self.steps.append(lambda i=inst: self.ask(i, None))
-        self.steps.append(self.show_closing)
+        for key, kind in (("practice_steps", "practice"), ("block_steps", "condition")):
+            if self.overrides.get(key) is not None:
+                self.backend.block_overrides[kind] = int(self.overrides[key])
         self.next()
-
-    def _override(self, plan: BlockPlan) -> BlockPlan:
-        key = "practice_steps" if plan.kind == "practice" else "block_steps"
-        n = self.overrides.get(key)
-        return plan if n is None else BlockPlan(plan.index, plan.kind, plan.condition, int(n), plan.label)
 
     def next(self) -> None:
         if self.done:
             return
-        if not self.steps:
-            self.finish("completed")
-            return
-        self.steps.pop(0)()
+        b = self.backend
+        st = b.state
+        if st == SessionState.CONSENT:
+            self.show_consent()
+        elif st == SessionState.INSTRUCTIONS:
+            self.show_instructions()
+        elif st == SessionState.READY:
+            plan = b.next_block()
+            assert plan is not None
+            self.show_block_intro(plan)
+        elif st in (SessionState.QUESTIONNAIRE, SessionState.CLOSING) and b.pending_instrument() is not None:
+            inst = b.pending_instrument()
+            assert inst is not None
+            self.ask(inst, self.current_block if st == SessionState.QUESTIONNAIRE else None)
+        elif st == SessionState.CLOSING:
+            self.show_closing()
+        else:
+            self.finish(st.value)
 
     def finish(self, status: str) -> None:
         if self.done:
@@ -101,8 +97,6 @@ class SessionFlow(QObject):
         self.stop_block()
         if status == "interrupted":
             self.backend.interrupt()
-        elif status == "completed":
-            self.backend.finish("completed")
         self.sig_finished.emit(status)
 
     # -- screens --------------------------------------------------------------------------------
@@ -131,7 +125,7 @@ class SessionFlow(QObject):
     def show_instructions(self) -> None:
         text = self.backend.protocol.read_text("instructions") or "Drive safely and answer the questions."
         screen = TextScreen("Instructions", text, [Action("Continue", "next", "C", primary=True)])
-        screen.sig_chosen.connect(lambda _v: self.next())
+        screen.sig_chosen.connect(lambda _v: (self.backend.instructions_done(), self.next()))
         self.sig_screen.emit("instructions", screen)
 
     def show_block_intro(self, plan: BlockPlan) -> None:
@@ -152,49 +146,46 @@ class SessionFlow(QObject):
         body += (f"Drive with **{kb('throttle')}** (accelerate), **{kb('brake')}** (brake), "
                  f"**{kb('steer_left')}** / **{kb('steer_right')}** (steer). Press **{kb('pause')}** to pause at "
                  "any time.")
-        screen = TextScreen(plan.label, body, [Action("Start driving", "start", "S", primary=True)])
-        screen.sig_chosen.connect(lambda _v: self.next())
+        screen = TextScreen(block_label(self.backend.session, plan), body,
+                            [Action("Start driving", "start", "S", primary=True)])
+        screen.sig_chosen.connect(lambda _v: self.drive())
         self.sig_screen.emit("block_intro", screen)
 
     def _human_gated(self, plan: BlockPlan) -> bool:
-        from agsa.conditions import get_condition
-
-        return get_condition(self.backend.protocol.condition(plan.condition).method_name).human_gated
+        return self.backend.human_gated(plan)
 
     def ask(self, inst: Instrument, plan: BlockPlan | None) -> None:
-        if self.backend.resumed and self.backend.questionnaire_done(inst.id, plan):
-            self.next()
-            return
         import numpy as np
 
         items = inst.presented_order(np.random.default_rng([self.backend.seed, plan.index if plan else 99]))
-        title = inst.title + (f" — {plan.label}" if plan else "")
+        title = inst.title + (f" — {block_label(self.backend.session, plan)}" if plan else "")
         page = QuestionnairePage(title, [ItemSpec.from_any(i) for i in items], inst.instructions)
         page.sig_submitted.connect(lambda answers, meta: self._on_answers(inst, plan, answers, meta))
         self.sig_screen.emit("questionnaire", page)
         page.start()
 
     def _on_answers(self, inst: Instrument, plan: BlockPlan | None, answers: dict, meta: dict) -> None:
-        self.backend.record_questionnaire(inst, answers, meta, plan)
+        self.backend.submit_questionnaire(inst, answers, meta)
         self.next()
 
     def show_closing(self) -> None:
         text = self.backend.protocol.read_text("debriefing") or ""
         body = "Thank you for taking part. The session is complete.\n\n" + text
-        self.backend.finish("completed")
+        self.backend.finish()
         self.done = True
         screen = TextScreen("Thank you!", body, [Action("Finish", "finish", "F", primary=True)])
         screen.sig_chosen.connect(lambda _v: self.sig_finished.emit("completed"))
         self.sig_screen.emit("closing", screen)
 
     # -- driving --------------------------------------------------------------------------------
-    def drive(self, plan: BlockPlan) -> None:
+    def drive(self) -> None:
+        rt = self.backend.start_block(self.participant)
+        plan = rt.plan
         self.current_block = plan
-        rt = self.backend.start_block(plan, self.participant)
         proto = self.backend.protocol
         env_s, blk = proto.model.environment, proto.model.blocks
         spec = BlockSpec(
-            label=plan.label, env_steps=plan.env_steps,
+            label=block_label(self.backend.session, plan), env_steps=plan.env_steps,
             control_hz=float(self.overrides.get("control_hz") or env_s.control_hz * env_s.speedup),
             human_gated=rt.human_gated, freeze_during_prompts=blk.freeze_during_prompts,
             evaluation_at_alert=blk.evaluation_timing == "at-alert", practice=plan.kind == "practice",
@@ -222,11 +213,11 @@ class SessionFlow(QObject):
 
     def _on_pause(self, paused: bool, by: str, _t: float) -> None:
         if paused:
-            self.backend.start_pause(by)
+            self.backend.pause(by)
             if self.training is not None:
                 self.training.worker.pause()
         else:
-            self.backend.end_pause()
+            self.backend.resume_pause()
             if self.training is not None:
                 self.training.worker.resume()
 
@@ -243,7 +234,7 @@ class SessionFlow(QObject):
     def _on_block_finished(self) -> None:
         steps = self.controller.sim_steps if self.controller else None
         self.stop_block()
-        self.backend.end_block("completed", steps)
+        self.backend.end_block(steps or 0)
         self.next()
 
     def stop_block(self) -> None:
@@ -253,7 +244,4 @@ class SessionFlow(QObject):
         if self.training is not None:
             self.training.stop()
             self.training = None
-        if self.backend.block is not None and self.done:
-            steps = self.controller.sim_steps if self.controller else None
-            self.backend.end_block("interrupted", steps)
         self.controller = None

@@ -1,0 +1,119 @@
+"""`python main.py app`: the desktop study application (also offscreen, also self-driving).
+
+    python main.py app                                  the lab's app on the screen
+    python main.py --offscreen app --participant sim:expert-medium --protocol study_protocols/pilot.toml
+                                                        a whole session driven by a simulated participant
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import sys
+from pathlib import Path
+
+from agsa.errors import UserError
+
+log = logging.getLogger("app.ui.launch")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--db", type=Path, default=None, help="study database (default data/agsa_study.sqlite)")
+    p.add_argument("--protocol", type=Path, action="append", default=None,
+                   help="protocol file(s) to offer (default: every file in study_protocols/)")
+    p.add_argument("--participant", default=None,
+                   help="sim:<profile> lets a simulated participant drive a whole session through the screens")
+    p.add_argument("--participant-id", default=None, help="with --participant: the ID to register")
+    p.add_argument("--block-steps", type=int, default=None, help="override every condition block's length")
+    p.add_argument("--practice-steps", type=int, default=None, help="override the practice block's length")
+    p.add_argument("--control-hz", type=float, default=None, help="override the wall-clock control rate")
+    p.add_argument("--no-training", action="store_true", help="do not train during blocks (demos)")
+    p.add_argument("--fullscreen", action="store_true", help="start full screen (F11 toggles)")
+    p.add_argument("--dashboard", action="store_true", help="open the operator dashboard window at start")
+    p.add_argument("--seed", type=int, default=0)
+
+
+def build(args: argparse.Namespace):
+    """Create the QApplication, the store and the main window (and the simulated participant)."""
+    import torch
+
+    # Leave the second core to the interface and the simulator: the worker uses one thread.
+    torch.set_num_threads(1)
+    from PySide6.QtWidgets import QApplication
+
+    from app.core.storage import DEFAULT_DB, StudyStore
+    from app.ui import theme
+    from app.ui.main_window import MainWindow
+    from app.ui.settings import UiSettings
+
+    app = QApplication.instance() or QApplication(sys.argv[:1])
+    theme.apply(app)
+    db = args.db or DEFAULT_DB
+    db.parent.mkdir(parents=True, exist_ok=True)
+    store = StudyStore(db)
+    overrides = {"block_steps": args.block_steps, "practice_steps": args.practice_steps,
+                 "control_hz": args.control_hz}
+    sim = args.participant
+    settings = UiSettings(countdown_tick_ms=200) if sim else UiSettings()
+    window_kwargs = dict(store=store, protocol_paths=args.protocol, settings=settings, train=not args.no_training,
+                         overrides=overrides, seed=args.seed)
+    bot = None
+    if sim:
+        if not sim.startswith("sim:"):
+            raise UserError(f"--participant must be sim:<profile>, got {sim!r}")
+        from app.ui.sim_bot import SimBot, SimDriverDevice  # noqa: F401 - device built by the bot
+
+        window = MainWindow(**window_kwargs, confirm=lambda _t, _m: True)
+        bot = SimBot(window, sim, seed=args.seed)
+        window.device = bot.device
+    else:
+        window = MainWindow(**window_kwargs)
+    return app, store, window, bot
+
+
+def run(args: argparse.Namespace) -> int:
+    app, store, window, bot = build(args)
+    window.showFullScreen() if args.fullscreen else window.show()
+    if args.dashboard or bot is not None:
+        window.dashboard.show()
+    status = {"value": ""}
+    if bot is not None:
+        from PySide6.QtCore import QTimer
+
+        def started() -> None:
+            screen = window.start_screen
+            if args.participant_id:
+                screen.id_edit.setText(args.participant_id)
+            screen.operator_edit.setText("sim")
+            if not screen.start_button.isEnabled():
+                raise UserError(screen.error.text())
+            screen.start_button.click()
+
+        def finished(st: str) -> None:
+            status["value"] = st
+            QTimer.singleShot(0, window.close)
+
+        window.sig_flow_started.connect(lambda flow: flow.sig_finished.connect(finished))
+        QTimer.singleShot(0, started)
+    def excepthook(etype, value, tb) -> None:
+        # An exception in a Qt slot would otherwise be printed and ignored, leaving a hung session.
+        log.error("unhandled error in the interface", exc_info=(etype, value, tb))
+        if bot is not None:
+            status["value"] = f"error: {etype.__name__}: {value}"
+            app.exit(1)
+
+    sys.excepthook = excepthook
+    try:
+        app.exec()
+    finally:
+        window.shutdown()
+        store.close()
+    if bot is not None:
+        print(f"session {status['value'] or 'ended'}; database: {store.path}")
+        return 0 if status["value"] == "completed" else 1
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
