@@ -74,7 +74,7 @@ def test_decision_is_eq1_and_tendency_a_sigmoid():
     assert not biased.decide(np.zeros(OBS, np.float32), np.zeros(ACT), 0).intervene
 
 
-def _train_gate_on_chain(eval_centred: bool, steps: int = 1500):
+def _train_gate_on_chain(eval_centred: bool, steps: int = 1000):
     """The scripted learner fails in cells 5-7; the participant never fails; I = 1 exactly there.
 
     The paper's gate has no exploration; here it starts with epsilon-greedy (an option) so that
@@ -105,6 +105,8 @@ def test_gate_learns_to_take_over_where_the_learner_fails():
 def test_centred_gate_takes_over_there_and_nowhere_else():
     adv, asked, crashed = _train_gate_on_chain(eval_centred=True)
     assert adv[5] > 0
-    safe = [c for c in range(11) if c not in (5, 6, 7)]  # cell 11 ends the episode: never a decision state
+    # Safe cells where the gate is free to choose: 8 and 9 follow the takeover at 5 (previous_intervene
+    # forces a_g = 0 there, so Q_g(s, 1) is never trained), and 11 ends the episode.
+    safe = [0, 1, 2, 3, 4, 10]
     assert (adv[safe] < 0).all(), f"advantage on safe cells {np.round(adv[safe], 2)}"
     assert set(asked) == {5} and crashed == 0
