@@ -17,9 +17,9 @@ from app.core.protocol import Protocol
 from app.core.questionnaires import Instrument, make_answer
 from app.core.recorder import Recorder
 from app.core.session import BlockPlan, SessionState, StudySession
+from app.core.version import app_version
 
 log = logging.getLogger("app.ui.backend")
-APP_VERSION = "0.1.0"
 
 
 @dataclass
@@ -61,7 +61,7 @@ class SessionBackend:
         self.block: BlockRuntime | None = None
         self.resumed = session_id is not None
         if session_id is None:
-            self.session = StudySession.new(store, protocol, participant_id, APP_VERSION, operator=operator)
+            self.session = StudySession.new(store, protocol, participant_id, app_version(), operator=operator)
         else:
             self.session = StudySession.resume(store, protocol, session_id)
         self.participant_id = self.session.participant_id

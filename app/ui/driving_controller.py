@@ -117,6 +117,8 @@ class DrivingController(QObject):
         started = getattr(self.loop, "ensure_started", None)
         if started is not None:  # reset the road so the first frame shows it before any step
             self.sig_events.emit(list(started()))
+        stats = getattr(self.loop, "stats", None)
+        self._env0 = stats.env_steps if stats is not None else 0
         self._enter("agent")
         self.render()
         self.timer.start()
@@ -154,7 +156,9 @@ class DrivingController(QObject):
             self.pause("error")
             self.sig_error.emit(f"{type(exc).__name__}: {exc}")
             return
-        self.sim_steps += 1
+        # The clock is environment steps: a step() that only raised the alert moved no car.
+        stats = getattr(self.loop, "stats", None)
+        self.sim_steps = stats.env_steps - self._env0 if stats is not None else self.sim_steps + 1
         if state == "HUMAN":
             self._segment_steps += 1
         if self.training is not None:
@@ -208,7 +212,7 @@ class DrivingController(QObject):
         if self.block.evaluation_at_alert and self._eval_at_alert is None:
             return False  # the evaluation is asked first, at the alert
         reaction = time.monotonic() - self._alert_t0
-        self.loop.acknowledge_takeover()
+        self.sig_events.emit(list(self.loop.acknowledge_takeover() or []))
         self.sig_takeover_acknowledged.emit(reaction)
         self._enter("human", steps_left=self._steps_left())
         self.timer.start()
@@ -219,12 +223,13 @@ class DrivingController(QObject):
             self._eval_at_alert = (int(value), float(rt_s))
             self._enter("alert", ask_evaluation=False)
             return
-        self.loop.answer_evaluation(int(value), float(rt_s))
+        # The answer may finish the segment: its SegmentFinished event is recorded like a step's.
+        self.sig_events.emit(list(self.loop.answer_evaluation(int(value), float(rt_s)) or []))
         self._eval_at_alert = None
         self._after_answer()
 
     def answer_preference(self, value: float, rt_s: float) -> None:
-        self.loop.answer_preference(float(value), float(rt_s))
+        self.sig_events.emit(list(self.loop.answer_preference(float(value), float(rt_s)) or []))
         self._after_answer()
 
     def _after_answer(self) -> None:

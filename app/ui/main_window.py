@@ -175,6 +175,8 @@ class MainWindow(QMainWindow):
 
     def show_training_error(self, message: str) -> None:
         self.dashboard.show_error(message)
+        self.dashboard.show()  # the operator must see it even if the dashboard was closed
+        self.dashboard.raise_()
         first = message.strip().splitlines()[0] if message.strip() else "unknown error"
         self.operator_banner.setText(f"Operator: background training failed ({first}). Driving continues "
                                      "without learning; see the dashboard and the log.")
@@ -192,30 +194,47 @@ class MainWindow(QMainWindow):
         self.screen_name = "start"
 
     # -- export / report ------------------------------------------------------------------------
-    def _run_command(self, module: str, argv: list[str]) -> str:
+    def _out_dir(self, kind: str) -> Path:
+        """A new folder next to the database, e.g. data/exports/20261213-120501 (never overwritten)."""
+        import time
+
+        base = Path(getattr(self.store, "path", "data")).parent / kind
+        base.mkdir(parents=True, exist_ok=True)
+        return base / time.strftime("%Y%m%d-%H%M%S")
+
+    def export(self) -> Path | None:
+        from app.core.export import export
+
+        out = self._out_dir("exports")
+        try:
+            res = export(self.store, out)
+        except UserError as exc:
+            self.start_screen.status.setText(f"Export failed: {exc}")
+            return None
+        self.start_screen.status.setText(f"Exported {len(res.participants)} participant(s), {res.files} files "
+                                         f"to {res.out}")
+        return res.out
+
+    def report(self) -> Path | None:
         import argparse
-        import importlib
 
-        try:
-            mod = importlib.import_module(module)
-        except ModuleNotFoundError:
-            return f"{module} is not available in this build"
+        from PySide6.QtCore import QUrl
+        from PySide6.QtGui import QDesktopServices
+
+        from app.core.commands import report as report_cmd
+
+        out = self._out_dir("reports")
         p = argparse.ArgumentParser()
-        mod.add_arguments(p)
+        report_cmd.add_arguments(p)
         try:
-            args = p.parse_args(argv)
-            rc = mod.run(args)
-        except (UserError, SystemExit) as exc:
-            return f"failed: {exc}"
-        return "done" if not rc else f"failed (exit {rc})"
-
-    def export(self) -> None:
-        db = str(getattr(self.store, "path", ""))
-        self.start_screen.status.setText("Export: " + self._run_command("app.core.commands.export", ["--db", db]))
-
-    def report(self) -> None:
-        db = str(getattr(self.store, "path", ""))
-        self.start_screen.status.setText("Report: " + self._run_command("app.core.commands.report", ["--db", db]))
+            report_cmd.run(p.parse_args(["--db", str(self.store.path), "--out", str(out)]))
+        except UserError as exc:
+            self.start_screen.status.setText(f"Report failed: {exc}")
+            return None
+        index = out / "index.html"
+        self.start_screen.status.setText(f"Report written to {index}")
+        QDesktopServices.openUrl(QUrl.fromLocalFile(str(index)))
+        return index
 
     # -- quitting -------------------------------------------------------------------------------
     def request_quit(self) -> None:

@@ -19,11 +19,14 @@ import logging
 import threading
 import time
 import traceback
+import weakref
 from typing import Any, Protocol
 
 from PySide6.QtCore import QObject, QThread, Signal
 
 log = logging.getLogger("app.ui.training")
+LIVE_THREADS: weakref.WeakSet[TrainingThread] = weakref.WeakSet()
+"""Every TrainingThread created (tests assert none is left running)."""
 
 
 class TrainerLike(Protocol):
@@ -133,6 +136,7 @@ class TrainingThread(QObject):
         worker.sig_finished.connect(self.thread.quit)
         self.error: str | None = None
         worker.sig_error.connect(self._remember_error)
+        LIVE_THREADS.add(self)
 
     def _remember_error(self, msg: str) -> None:
         self.error = msg
