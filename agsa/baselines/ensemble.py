@@ -151,10 +151,12 @@ class EnsembleGate(_Members):
         return GateDecision(bool(var > self.threshold), var / (var + self.threshold))
 
     def state_dict(self) -> dict[str, Any]:
-        return {}  # weights come from the trainer; nothing of its own to checkpoint
+        # The acting copy may lag the trainer's weights: a resumed loop restores exactly this copy.
+        return {**super().state_dict(), "samples_seen": self.samples_seen}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        return None
+        super().load_state_dict(state)
+        self.samples_seen = int(state.get("samples_seen", 0))
 
 
 class EnsembleGateLearner:

@@ -59,10 +59,12 @@ class FailurePredictionGate:
         self.model.load_state_dict(weights["classifier"])
 
     def state_dict(self) -> dict[str, Any]:
-        return {}
+        # The acting copy may lag the trainer's weights: a resumed loop restores exactly this copy.
+        return {"classifier": clone_state(self.model)}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        return None
+        if "classifier" in state:
+            self.load_weights(state)
 
 
 class FailurePredictionGateLearner:

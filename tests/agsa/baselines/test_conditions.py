@@ -10,6 +10,7 @@ import pytest
 from agsa.baselines.ensemble import EnsembleLearner
 from agsa.baselines.pvp import PVPLearner, agent_part, human_part, pvp_flags
 from agsa.baselines.rlif import RLIFLearner, rlif_rewards
+from agsa.checkpoint import load_checkpoint, save_checkpoint
 from agsa.conditions import get_condition
 from agsa.config import AGSAConfig, with_overrides
 from agsa.learners.td3 import TD3
@@ -26,20 +27,31 @@ SMALL = {
 SCRIPTED = ["agent"] * 5 + ["human"] * 4 + ["agent"] * 2
 
 
-def _run(name: str, steps: int, train: bool = True, seed: int = 0):
+def _build(name: str, seed: int = 0):
     cond = get_condition(name)
     cfg = cond.config(with_overrides(AGSAConfig(), SMALL))
     env = ChainEnv(seed=seed)
     trainer = Trainer(env.obs_dim, env.act_dim, cfg, cond, seed)
     loop = InteractionLoop(env, trainer.make_agents(seed), trainer.buffers, cfg, ChainParticipant(env), cond)
+    return trainer, loop
+
+
+def _steps(trainer, loop, steps: int, train: bool = True, until_boundary: bool = False) -> list[StepRecord]:
+    """Advance (training one update per executed step, as the headless runner does)."""
     records: list[StepRecord] = []
-    while loop.stats.env_steps < steps:
-        events = loop.advance()
-        records += [e for e in events if isinstance(e, StepRecord)]
-        if train and records and records[-1] in events:
-            trainer.train(1)
+    end = loop.stats.env_steps + steps
+    while loop.stats.env_steps < end or (until_boundary and not loop.at_episode_boundary):
+        new = [e for e in loop.advance() if isinstance(e, StepRecord)]
+        records += new
+        if train and new:
+            trainer.train(len(new))
             loop.load_weights(trainer.publish())
-    return trainer, loop, records
+    return records
+
+
+def _run(name: str, steps: int, train: bool = True, seed: int = 0):
+    trainer, loop = _build(name, seed)
+    return trainer, loop, _steps(trainer, loop, steps, train)
 
 
 @pytest.mark.parametrize("name", ["pvp", "rlif"])
@@ -132,3 +144,24 @@ def test_failure_prediction_gate_learns_the_participants_rule(name):
     assert not any(f for c, f in fires.items() if c not in (5, 6, 7)), fires
     if name == "agsa-fp-gate":
         assert isinstance(trainer.learner, TD3)  # AGSA's learner, trained on r_pi
+
+
+@pytest.mark.parametrize("name", ["pvp", "ensemble-dagger", "failure-prediction", "dagger"])
+def test_baseline_run_resumes_bit_for_bit(tmp_path, name):
+    trainer_a, loop_a = _build(name, seed=3)
+    _steps(trainer_a, loop_a, 80, until_boundary=True)
+    path = save_checkpoint(tmp_path / "ckpt.pt", trainer_a, loop_a)
+    cont_a = _steps(trainer_a, loop_a, 40)
+
+    trainer_b, loop_b = _build(name, seed=3)
+    load_checkpoint(path, trainer_b, loop_b)
+    cont_b = _steps(trainer_b, loop_b, 40)
+
+    def trace(records):
+        return [(r.env_step, r.controller, r.executed_action.tobytes(), r.gate_tendency) for r in records]
+
+    assert trace(cont_a) == trace(cont_b)
+    sa, sb = trainer_a.learner.state_dict(), trainer_b.learner.state_dict()
+    assert repr(sa.keys()) == repr(sb.keys())
+    a_obs = ChainEnv(seed=9).observe(4)
+    assert np.array_equal(loop_a.agents.policy.act(a_obs, explore=False), loop_b.agents.policy.act(a_obs, explore=False))
