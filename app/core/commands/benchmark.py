@@ -306,6 +306,7 @@ def write_table_md(path: Path, rows: list[dict[str, Any]], settings: dict[str, A
             f"| {_fmt(r['test_return'], r['test_return_std'], 2)} | {_fmt(r['test_cost'], r['test_cost_std'], 2)} "
             f"| {_fmt(r['test_success_rate'], r['test_success_rate_std'], 2)} |"
         )
+    lines += _participant_alone(rows) + _claim(rows)
     paper = [c for c in dict.fromkeys(r["condition"] for r in rows) if c in PAPER_TABLE4]
     if paper:
         lines += ["", "## The paper's Table 4 (real participants, 20K steps, 3 seeds)", "",
@@ -315,6 +316,38 @@ def write_table_md(path: Path, rows: list[dict[str, Any]], settings: dict[str, A
             p = PAPER_TABLE4[c]
             lines.append(f"| {c} | {p['human']} | {p['env']} | {p['cost']} | {p['ret']} | {p['tcost']} | {p['succ']} |")
     path.write_text("\n".join(lines) + "\n")
+
+
+def _participant_alone(rows: list[dict[str, Any]]) -> list[str]:
+    """The simulated participant driving alone on the same test maps (every cell scores it; mean over cells)."""
+    by_part: dict[str, list[dict[str, Any]]] = {}
+    for r in rows:
+        by_part.setdefault(r["participant"], []).append(r)
+    out = ["", "Participant alone on the same test maps (no learner):"]
+    for part, rs in by_part.items():
+        succ = _mean_std([r["participant_alone_success_rate"] for r in rs])[0]
+        ret = _mean_std([r["participant_alone_return"] for r in rs])[0]
+        out.append(f"- {part}: success rate {succ:.2f}, episodic return {ret:.1f}")
+    return out
+
+
+def _claim(rows: list[dict[str, Any]]) -> list[str]:
+    """The paper's claim, checked per participant: AGSA has the best test success with the fewest human steps."""
+    out = []
+    for part in dict.fromkeys(r["participant"] for r in rows):
+        rs = [r for r in rows if r["participant"] == part and not math.isnan(r["test_success_rate"])]
+        agsa = next((r for r in rs if r["condition"] == "agsa"), None)
+        if agsa is None or len(rs) < 2:
+            continue
+        best = max(r["test_success_rate"] for r in rs)
+        fewest = min(r["human_involvement_steps"] for r in rs)
+        top = ", ".join(r["condition"] for r in rs if r["test_success_rate"] == best)
+        low = ", ".join(r["condition"] for r in rs if r["human_involvement_steps"] == fewest)
+        holds = agsa["test_success_rate"] == best and agsa["human_involvement_steps"] == fewest
+        out += ["", f"Claim (AGSA: highest test success rate with the fewest human involvement steps), {part}: "
+                f"{'holds' if holds else 'does not hold'} -- highest success: {top} ({best:.2f}); "
+                f"fewest human steps: {low} ({_steps(fewest)})."]
+    return out
 
 
 def write_table_csv(path: Path, rows: list[dict[str, Any]]) -> None:
