@@ -71,7 +71,7 @@ def test_evaluation_accuracy_matches_profile(env, name):
     for _ in range(20):
         env.step(np.array([0.0, 0.5]))
     n, agree, needed = 600, 0, 0
-    for k in range(n):
+    for _ in range(n):
         ctx = DriveContext(env, env.obs, rng.uniform(-1, 1, size=2).astype(np.float32), env_step=0)
         truth = p.takeover_needed(ctx)
         needed += truth
