@@ -61,8 +61,8 @@ class DrivingScreen(QWidget):
         sl.addWidget(self.detail)
         self.prompts = QStackedWidget()
         self.prompts.addWidget(QWidget())
-        self.eval_prompt = evaluation_prompt(self._key_of)
-        self.pref_prompt = preference_prompt(self._key_of)
+        self.eval_prompt = evaluation_prompt(self._key_of, vertical=True)
+        self.pref_prompt = preference_prompt(self._key_of, vertical=True)
         self.eval_prompt.sig_answered.connect(self._on_eval)
         self.pref_prompt.sig_answered.connect(self._on_pref)
         self.prompts.addWidget(self.eval_prompt)
@@ -77,7 +77,8 @@ class DrivingScreen(QWidget):
 
     def _key_of(self, control: str) -> str:
         keys = getattr(getattr(self.keyboard, "cfg", None), "keys", {}).get(control, ())
-        return " / ".join(key_label(k) for k in keys[:2]) or control
+        labels = list(dict.fromkeys(key_label(k) for k in keys))  # 'return' and 'enter' both print Enter
+        return " / ".join(labels[:2]) or control
 
     # -- wiring -----------------------------------------------------------------------------
     def attach(self, controller: DrivingController) -> None:
@@ -136,6 +137,8 @@ class DrivingScreen(QWidget):
                     self.view.set_state(tendency=float(t))
             if type(ev).__name__ == "StepRecord":
                 self.view.set_state(controller=str(getattr(ev, "controller", "agent")))
+            if type(ev).__name__ == "TakeoverRequested" and self._block and not self._block.human_gated:
+                self.view.set_state(tendency=float(ev.tendency))
 
     def on_phase(self, phase: str, info: dict) -> None:
         k = self._key_of
@@ -160,7 +163,7 @@ class DrivingScreen(QWidget):
             self._say("You are driving.", "Drive safely; control returns to the agent after a few steps."
                       if not (self._block and self._block.human_gated) else "Let go to hand back to the agent.")
             v.set_state(banner="", veil="", controller="human",
-                        countdown="" if left is None else f"You drive: {left} steps left")
+                        countdown="" if left is None else f"You drive · {left} step{'s' if left != 1 else ''} left")
         elif phase == "ask_evaluation":
             self._say("Your takeover is over.", "Answer the question below.")
             v.set_state(banner="", countdown="", veil="Answer the question →", controller="human")

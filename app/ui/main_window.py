@@ -88,7 +88,8 @@ class MainWindow(QMainWindow):
     # -- helpers --------------------------------------------------------------------------------
     def key_of(self, control: str) -> str:
         keys = self.keyboard.cfg.keys.get(control, ())
-        return " / ".join(key_label(k) for k in keys[:2]) or control
+        labels = list(dict.fromkeys(key_label(k) for k in keys))
+        return " / ".join(labels[:2]) or control
 
     def env_for(self, protocol: Any) -> Any:
         """The one simulator of this process, rebuilt only when the protocol's maps differ."""

@@ -35,7 +35,8 @@ class ChoicePrompt(QWidget):
     sig_answered = Signal(object, float)
     """(value, response_time_s): the confirmed answer and seconds since the question appeared."""
 
-    def __init__(self, question: str, choices: list[Choice], hint: str | None = None, parent=None):
+    def __init__(self, question: str, choices: list[Choice], hint: str | None = None, vertical: bool = False,
+                 parent=None):
         super().__init__(parent)
         self.choices = list(choices)
         self.setFocusPolicy(Qt.StrongFocus)
@@ -46,15 +47,15 @@ class ChoicePrompt(QWidget):
         self.question.setWordWrap(True)
         self.question.setAlignment(Qt.AlignCenter)
         lay.addWidget(self.question)
-        row = QHBoxLayout()
-        row.setSpacing(16)
+        row = QVBoxLayout() if vertical else QHBoxLayout()
+        row.setSpacing(12 if vertical else 16)
         self.group = QButtonGroup(self)
         self.group.setExclusive(True)
         self.buttons: list[QPushButton] = []
         for i, c in enumerate(self.choices):
-            b = QPushButton(f"{c.label}\n[{c.key}]")
+            b = QPushButton(f"[{c.key}]   {c.label}" if vertical else f"{c.label}\n[{c.key}]")
             b.setCheckable(True)
-            b.setMinimumSize(200, 90)
+            b.setMinimumSize(200, 64 if vertical else 90)
             b.setFocusPolicy(Qt.NoFocus)  # keys go to the prompt, which routes them
             b.setAccessibleName(c.label)
             self.group.addButton(b, i)
@@ -159,7 +160,7 @@ KeyLabel = Callable[[str], str]
 """Maps a device button name to the key printed for it (from the keyboard's key map)."""
 
 
-def evaluation_prompt(key_of: KeyLabel) -> ChoicePrompt:
+def evaluation_prompt(key_of: KeyLabel, vertical: bool = False) -> ChoicePrompt:
     """Step 3 of the takeover: I(s_t) in {0, 1}."""
     return ChoicePrompt(
         "Was taking over needed here?",
@@ -168,10 +169,11 @@ def evaluation_prompt(key_of: KeyLabel) -> ChoicePrompt:
             Choice("No, the car was fine", 0, key_of("no"), "no"),
         ],
         hint=f"Choose with {key_of('yes')} or {key_of('no')}, then press {key_of('confirm')} to confirm.",
+        vertical=vertical,
     )
 
 
-def preference_prompt(key_of: KeyLabel) -> ChoicePrompt:
+def preference_prompt(key_of: KeyLabel, vertical: bool = False) -> ChoicePrompt:
     """Step 4 of the takeover: p_t versus the previous segment (1 better, 0.5 same, 0 worse)."""
     k = [key_of(b) for b in ("better", "same", "worse")]
     return ChoicePrompt(
@@ -182,4 +184,5 @@ def preference_prompt(key_of: KeyLabel) -> ChoicePrompt:
             Choice("Worse", 0.0, k[2], "worse"),
         ],
         hint=f"Choose with {' / '.join(k)}, then press {key_of('confirm')} to confirm.",
+        vertical=vertical,
     )

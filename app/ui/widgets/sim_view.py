@@ -9,6 +9,8 @@ veil. The widget holds no simulation state: the driving controller pushes ``View
 from __future__ import annotations
 
 import math
+import time
+from collections import deque
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -54,6 +56,8 @@ class SimView(QWidget):
         self._frame: np.ndarray | None = None
         self._image: QImage | None = None
         self.frames_painted = 0
+        self.paint_times: deque[float] = deque(maxlen=20_000)
+        """time.perf_counter() at the end of each paint (frame-interval benchmark)."""
 
     def show_frame(self, frame: np.ndarray | None, state: ViewState | None = None) -> None:
         if frame is not None:
@@ -94,7 +98,8 @@ class SimView(QWidget):
         p.drawRoundedRect(badge, 10, 10)
         p.setPen(theme.qcolor("black" if human else "white"))
         p.setFont(theme.font(theme.BASE_PT + 4, bold=True))
-        p.drawText(badge, Qt.AlignCenter, "YOU ARE DRIVING" if human else "AGENT IS DRIVING")
+        label = "YOU ARE DRIVING" if human else ("AGENT ASKS FOR HELP" if s.banner else "AGENT IS DRIVING")
+        p.drawText(badge, Qt.AlignCenter, label)
         self._paint_readouts(p, scene)
         if s.tendency is not None:
             self._paint_meter(p, scene, s.tendency)
@@ -116,12 +121,13 @@ class SimView(QWidget):
             p.setFont(theme.font(theme.TITLE_PT, bold=True))
             p.drawText(scene, Qt.AlignCenter | Qt.TextWordWrap, s.veil)
         if s.countdown:
-            p.setPen(theme.qcolor("white"))
-            p.setFont(theme.font(theme.TITLE_PT + 10, bold=True))
-            r = QRectF(scene.left(), scene.center().y() + 10, scene.width(), 90)
-            p.setBrush(theme.qcolor("#000000", 140))
+            big = len(s.countdown) <= 3
+            p.setFont(theme.font(theme.TITLE_PT + (24 if big else 0), bold=True))
+            tw = p.fontMetrics().horizontalAdvance(s.countdown) + 60
+            r = QRectF(scene.center().x() - tw / 2, scene.center().y() + 70, tw, 80)
+            p.setBrush(theme.qcolor("#000000", 170))
             p.setPen(Qt.NoPen)
-            p.drawRoundedRect(r.adjusted(scene.width() / 4, 0, -scene.width() / 4, 0), 12, 12)
+            p.drawRoundedRect(r, 12, 12)
             p.setPen(theme.qcolor("white"))
             p.drawText(r, Qt.AlignCenter, s.countdown)
         if s.footer:
@@ -132,6 +138,7 @@ class SimView(QWidget):
             p.drawText(r, Qt.AlignCenter, s.footer)
         p.end()
         self.frames_painted += 1
+        self.paint_times.append(time.perf_counter())
 
     def _paint_readouts(self, p: QPainter, scene: QRectF) -> None:
         s = self.state
@@ -178,5 +185,5 @@ class SimView(QWidget):
         p.save()
         p.translate(bar.right() + 6, bar.bottom())
         p.rotate(-90)
-        p.drawText(QRectF(0, -16, bar.height(), 20), Qt.AlignCenter, "Agent may ask you to take over")
+        p.drawText(QRectF(0, 4, bar.height(), 22), Qt.AlignCenter, "how likely the agent asks for help")
         p.restore()
