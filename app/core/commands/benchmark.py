@@ -31,8 +31,9 @@ import os
 import subprocess
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -153,6 +154,37 @@ def _pin_settings(out: Path, settings: dict[str, Any]) -> None:
     path.write_text(json.dumps(settings, indent=2) + "\n")
 
 
+@contextmanager
+def _lock(out: Path) -> Iterator[None]:
+    """One benchmark per folder: a second one would run the same unfinished cells twice."""
+    path = out / "benchmark.lock"
+    pid = path.read_text().strip() if path.exists() else ""
+    if pid.isdigit() and not _alive(int(pid)):
+        path.unlink(missing_ok=True)  # left behind by a benchmark that was killed
+    try:
+        fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+    except FileExistsError:
+        raise UserError(
+            f"{out} is in use by another benchmark (pid {pid or '?'}); remove {path} if it is not running"
+        ) from None
+    with os.fdopen(fd, "w") as fh:
+        fh.write(str(os.getpid()))
+    try:
+        yield
+    finally:
+        path.unlink(missing_ok=True)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
 def load_metrics(cell_dir: Path) -> dict[str, Any] | None:
     """A finished cell's metrics, or None if the cell has not finished (missing or partial file)."""
     path = cell_dir / "metrics.json"
@@ -213,7 +245,7 @@ def run(args: argparse.Namespace) -> int:
     _pin_settings(out, settings)
     jobs = max(1, min(args.jobs or os.cpu_count() or 1, len(todo) or 1))
     failed: list[Cell] = []
-    with ThreadPoolExecutor(max_workers=jobs) as pool:
+    with _lock(out), ThreadPoolExecutor(max_workers=jobs) as pool:
         for cell, ok, secs in pool.map(lambda c: run_cell(c, settings, out), todo):
             status = "ok" if ok else "FAILED"
             print(f"  {status:6s} {cell.key} ({secs:.0f} s)", flush=True)

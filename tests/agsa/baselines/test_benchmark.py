@@ -46,6 +46,18 @@ def test_grid_names_are_checked():
         bench.parse_grid(_args(protocol="x.toml", conditions="pvp", seeds="0,a", env_steps=10, out="o"))
 
 
+def test_one_benchmark_per_folder(tmp_path):
+    with bench._lock(tmp_path):
+        assert (tmp_path / "benchmark.lock").read_text().isdigit()
+        with pytest.raises(UserError, match="in use by another benchmark"):
+            with bench._lock(tmp_path):
+                pass
+    assert not (tmp_path / "benchmark.lock").exists()
+    (tmp_path / "benchmark.lock").write_text("999999999")  # a killed benchmark's lock is taken over
+    with bench._lock(tmp_path):
+        pass
+
+
 def test_table_is_mean_and_std_over_seeds(tmp_path):
     cells = [bench.Cell("pvp", "expert-medium", s) for s in (0, 1)] + [bench.Cell("agsa", "expert-medium", 0)]
     data = [_metrics("pvp", 0, 100, 100, 60, 0.0, 10.0), _metrics("pvp", 1, 100, 100, 40, 1.0, 30.0),
