@@ -30,7 +30,6 @@ os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
 
 import numpy as np  # noqa: E402
 
-
 MODES = ("off", "paced", "flat-out")
 
 

@@ -77,7 +77,7 @@ class DrivingController(QObject):
     def __init__(self, loop: Any, env: Any, device: InputDevice, participant: ScreenParticipant,
                  block: BlockSpec, settings: UiSettings | None = None, training: Any = None,
                  updates_per_step: float = 1.0, button_sources: list[Any] | None = None,
-                 parent: QObject | None = None) -> None:
+                 input_source: Any = None, parent: QObject | None = None) -> None:
         super().__init__(parent)
         self.loop = loop
         self.env = env
@@ -86,6 +86,8 @@ class DrivingController(QObject):
         self.block = block
         self.settings = settings or UiSettings()
         self.training = training
+        self.input_source = input_source
+        """A ParticipantInput (latency injection, force feedback) or None: poll the device directly."""
         """A TrainingWorker (or None): gets an update budget per step."""
         self.updates_per_step = updates_per_step
         self.sim_steps = 0
@@ -148,7 +150,11 @@ class DrivingController(QObject):
             self.finish()
             return
         self.tick_times.append(time.perf_counter())
-        self.participant.set_sample(self.device.poll())
+        if self.input_source is not None:
+            speed = self.env.vehicle_state().get("speed_kmh") if hasattr(self.env, "vehicle_state") else None
+            self.participant.set_sample(self.input_source.step(speed).sample)
+        else:
+            self.participant.set_sample(self.device.poll())
         try:
             events = self.loop.step()
         except Exception as exc:  # a crash in a step must reach the operator, not vanish

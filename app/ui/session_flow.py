@@ -60,6 +60,9 @@ class SessionFlow(QObject):
         self.current_block: BlockPlan | None = None
         self.done = False
         self._train_reports = 0
+        self.input: Any = None
+        """The session's ParticipantInput (device + latency + hot-plug monitor + device events)."""
+        self._input_timer: Any = None
 
     # -- sequencing (the study core's state machine decides what comes next) ------------------
     def start(self) -> None:
@@ -173,12 +176,43 @@ class SessionFlow(QObject):
         body = "Thank you for taking part. The session is complete.\n\n" + text
         self.backend.finish()
         self.done = True
+        self.stop_block()  # releases the devices too
         screen = TextScreen("Thank you!", body, [Action("Finish", "finish", "F", primary=True)])
         screen.sig_chosen.connect(lambda _v: self.sig_finished.emit("completed"))
         self.sig_screen.emit("closing", screen)
 
     # -- driving --------------------------------------------------------------------------------
+    def _ensure_input(self) -> Any:
+        """Drive through the devices core: protocol latency, force feedback, hot-plug, device events."""
+        if self.input is not None:
+            return self.input
+        import numpy as np
+        from PySide6.QtCore import QTimer
+
+        from app.core.devices.session_input import ParticipantInput
+        from app.core.devices.store_sink import StoreDeviceSink
+
+        b = self.backend
+        try:
+            cfg = b.protocol.devices_config()
+        except Exception as exc:  # a protocol without a usable [devices] table: poll the device directly
+            log.warning("device settings unavailable (%s); driving without latency injection", exc)
+            return None
+        self.input = ParticipantInput(cfg, StoreDeviceSink(b.store, b.session_id),
+                                      np.random.default_rng([b.seed, 11]), device=self.device, seed=b.seed)
+        self.input.start()
+        mon = self.input.monitor
+        if mon is not None:
+            mon.sig_device_lost.connect(lambda *_a: self.controller and self.controller.pause("device lost"))
+            mon.sig_resume.connect(lambda *_a: self.controller and self.controller.resume("device"))
+        self._input_timer = QTimer(self)
+        self._input_timer.setInterval(50)
+        self._input_timer.timeout.connect(self.input.tick)
+        self._input_timer.start()
+        return self.input
+
     def drive(self) -> None:
+        inp = self._ensure_input()
         rt = self.backend.start_block(self.participant)
         plan = rt.plan
         self.current_block = plan
@@ -199,7 +233,7 @@ class SessionFlow(QObject):
             worker.sig_error.connect(self._on_train_error)
         c = DrivingController(rt.loop, self.backend.ensure_env(), self.device, self.participant, spec,
                               self.settings, training=worker, updates_per_step=rt.updates_per_step,
-                              button_sources=[self.keyboard])
+                              button_sources=[self.keyboard], input_source=inp)
         self.controller = c
         c.sig_events.connect(self.backend.record_events)
         c.sig_pause.connect(self._on_pause)
@@ -245,3 +279,8 @@ class SessionFlow(QObject):
             self.training.stop()
             self.training = None
         self.controller = None
+        if self.done and self.input is not None:
+            if self._input_timer is not None:
+                self._input_timer.stop()
+            self.input.stop()
+            self.input = None

@@ -60,6 +60,8 @@ def test_simulated_participant_whole_session(qtbot, store, protocol_file, tmp_pa
     assert {(a["condition"], a["item_id"]) for a in answers} == {
         (c, i) for c in ("agsa", "pvp") for i in ("performance", "anxiety", "devotion")}
     assert len(store.steps(blocks[1]["block_id"])) >= 50
+    kinds = {r["kind"] for r in store.query("SELECT kind FROM device_events WHERE session_id = ?", (sid,))}
+    assert {"connected", "latency_setting"} <= kinds  # driving went through the devices core
     out = w.export()
     assert out is not None and (out / "participants.tsv").exists()
     w.close()
