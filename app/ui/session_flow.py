@@ -144,7 +144,8 @@ class SessionFlow(QObject):
                      "steer. Let go to hand control back to the agent.\n\n")
         else:
             body += (f"The agent drives. When it asks for help, the scene freezes with a red banner and a sound: "
-                     f"press **{kb('take_over')}** and drive for a few seconds. Then answer two short questions "
+                     f"press **{kb('take_over')}** and drive for a moment (the steps left are counted down on the "
+                     f"road). Then answer two short questions "
                      f"with the keys shown on screen and confirm with **{kb('confirm')}**.\n\n")
         body += (f"Drive with **{kb('throttle')}** (accelerate), **{kb('brake')}** (brake), "
                  f"**{kb('steer_left')}** / **{kb('steer_right')}** (steer). Press **{kb('pause')}** to pause at "

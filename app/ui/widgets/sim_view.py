@@ -167,7 +167,7 @@ class SimView(QWidget):
 
     def _paint_meter(self, p: QPainter, scene: QRectF, tendency: float) -> None:
         t = float(np.clip(tendency, 0.0, 1.0))
-        bar = QRectF(scene.left() + 18, scene.top() + 90, 26, scene.height() - 200)
+        bar = QRectF(scene.left() + 18, scene.top() + 110, 26, scene.height() - 220)
         p.setPen(QPen(theme.qcolor("white"), 2))
         p.setBrush(theme.qcolor("#000000", 150))
         p.drawRoundedRect(bar, 6, 6)
@@ -180,10 +180,13 @@ class SimView(QWidget):
         mid = bar.top() + bar.height() / 2
         p.setPen(QPen(theme.qcolor("white"), 2, Qt.DashLine))
         p.drawLine(QPointF(bar.left() - 4, mid), QPointF(bar.right() + 4, mid))
+        # The label sits on a dark plate: the road view behind it is mostly white.
+        p.setFont(theme.font(theme.BASE_PT - 4, bold=True))
+        text = "Agent's urge to ask you"
+        tw = p.fontMetrics().horizontalAdvance(text) + 16
+        plate = QRectF(bar.left() - 4, bar.top() - 30, tw, 24)
+        p.setPen(Qt.NoPen)
+        p.setBrush(theme.qcolor("#000000", 170))
+        p.drawRoundedRect(plate, 6, 6)
         p.setPen(theme.qcolor("white"))
-        p.setFont(theme.font(theme.BASE_PT - 4))
-        p.save()
-        p.translate(bar.right() + 6, bar.bottom())
-        p.rotate(-90)
-        p.drawText(QRectF(0, 4, bar.height(), 22), Qt.AlignCenter, "how likely the agent asks for help")
-        p.restore()
+        p.drawText(plate, Qt.AlignCenter, text)
