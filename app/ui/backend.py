@@ -138,23 +138,66 @@ class SessionBackend:
         cfg = cond.config(self.protocol.agsa_config(plan.condition))
         seed = self.seed * 1000 + plan.index
         trainer = Trainer(env.obs_dim, env.act_dim, cfg, cond, seed)
-        if plan.checkpoint:
-            self._load_checkpoint(trainer, plan.checkpoint)
         agents = trainer.make_agents(seed)
         loop = InteractionLoop(env, agents, trainer.buffers, cfg, participant, cond)
-        recorder = Recorder(self.store, plan.block_id, step_offset=plan.start_env_step)
+        if plan.checkpoint:
+            # Trainer *and* loop: the step count continues from the checkpoint (no recorder offset).
+            self._load_checkpoint(trainer, loop, plan.checkpoint)
+        recorder = Recorder(self.store, plan.block_id)
         self.block = BlockRuntime(plan, trainer, loop, recorder, cond.human_gated, cfg.updates_per_step,
                                   train=plan.kind != "practice")
         return self.block
 
-    def _load_checkpoint(self, trainer: Any, ckpt: dict[str, Any]) -> None:
+    def _load_checkpoint(self, trainer: Any, loop: Any, ckpt: dict[str, Any]) -> None:
         try:
             from agsa.checkpoint import load_checkpoint
 
-            load_checkpoint(ckpt["path"], trainer)
+            load_checkpoint(ckpt["path"], trainer, loop)
         except Exception as exc:  # a damaged checkpoint restarts the block from scratch, loudly
             log.error("could not load checkpoint %s (%s); the block restarts from scratch", ckpt.get("path"), exc)
             self.add_note(f"checkpoint {ckpt.get('checkpoint_id')} could not be loaded: {exc}")
+
+    # -- checkpoints and the held-out evaluation (as app/core/headless_session.py does) ----------
+    @property
+    def checkpoint_every(self) -> int:
+        return int(self.protocol.model.blocks.checkpoint_every)
+
+    @property
+    def test_episodes(self) -> int:
+        return int(self.protocol.model.blocks.test_episodes)
+
+    def save_checkpoint(self) -> int | None:
+        """Checkpoint the running block (call at an episode boundary); returns the checkpoint id."""
+        import hashlib
+        from pathlib import Path
+
+        from agsa.checkpoint import save_checkpoint
+
+        blk = self.block
+        if blk is None or not blk.train:
+            return None
+        plan, loop = blk.plan, blk.loop
+        folder = Path(self.store.path).parent / "checkpoints"
+        name = f"{self.participant_id}_ses{self.session_id}_b{plan.index}_a{plan.attempt}_{loop.stats.env_steps}.pt"
+        path = save_checkpoint(folder / name, blk.trainer, loop)
+        digest = hashlib.sha256(path.read_bytes()).hexdigest()
+        return self.store.add_checkpoint(plan.block_id, loop.stats.env_steps, path, [self.session_id], sha256=digest)
+
+    def evaluation_seeds(self) -> list[int]:
+        """The held-out test maps of the evaluation, in order (agsa.evaluation's convention)."""
+        tm = self.ensure_env().cfg.test_maps
+        return [tm.start_seed + i % tm.num_scenarios for i in range(self.test_episodes)]
+
+    def record_evaluation(self, stats: list[Any], checkpoint_id: int | None) -> dict[str, Any]:
+        from agsa.evaluation import EvalSummary
+
+        s = EvalSummary.of(stats)
+        summary = {"episodes": s.episodes, "return_mean": s.episodic_return, "return_std": s.episodic_return_std,
+                   "cost_mean": s.episodic_cost, "cost_std": s.episodic_cost_std, "success_rate": s.success_rate,
+                   "route_completion_mean": s.route_completion}
+        if self.block is not None:
+            self.store.add_evaluation(self.block.plan.block_id, summary, checkpoint_id=checkpoint_id)
+        return summary
 
     def end_block(self, env_steps_done: int) -> None:
         if self.block is None:

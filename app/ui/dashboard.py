@@ -162,7 +162,8 @@ class Dashboard(QWidget):
 
     def on_evaluation(self, summary: Any) -> None:
         d = _stats_dict(summary)
-        parts = [f"{k} {v:.2f}" for k, v in d.items() if k in ("success_rate", "episodic_return", "episodic_cost")]
+        names = {"success_rate": "success", "return_mean": "return", "cost_mean": "cost"}
+        parts = [f"{names[k]} {v:.2f}" for k, v in d.items() if k in names]
         self.last_eval = ", ".join(parts) or str(summary)
         self._dirty = True
 

@@ -146,7 +146,7 @@ class DrivingController(QObject):
         if state not in ("AGENT", "HUMAN"):
             self.timer.stop()  # the loop waits for the participant: the clock is frozen
             return
-        if state == "AGENT" and self.sim_steps >= self.block.env_steps:
+        if state == "AGENT" and self.block_steps_done() >= self.block.env_steps:
             self.finish()
             return
         self.tick_times.append(time.perf_counter())
@@ -172,6 +172,11 @@ class DrivingController(QObject):
         self.sig_events.emit(list(events))
         self.render()
         self._after_step()
+
+    def block_steps_done(self) -> int:
+        """Environment steps of this block so far (from a resumed checkpoint's count on)."""
+        stats = getattr(self.loop, "stats", None)
+        return int(stats.env_steps) if stats is not None else self.sim_steps
 
     def render(self) -> None:
         t = time.perf_counter()

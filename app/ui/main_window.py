@@ -154,6 +154,7 @@ class MainWindow(QMainWindow):
         self.flow.sig_finished.connect(self._on_flow_finished)
         self.flow.sig_training_error.connect(self.show_training_error)
         self.flow.sig_controller.connect(self._wire_controller)
+        self.flow.sig_evaluation.connect(self.dashboard.on_evaluation)
         self.dashboard.reset(f"{backend.participant_id} · session {backend.session_id} · {backend.protocol.name}")
         self.sig_flow_started.emit(self.flow)
         self.flow.start()

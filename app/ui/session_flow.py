@@ -39,6 +39,8 @@ class SessionFlow(QObject):
     """(status): 'completed' | 'declined' | 'interrupted'."""
     sig_training_error = Signal(str)
     """(message): background training failed; the operator must see it."""
+    sig_evaluation = Signal(dict)
+    """(summary): the held-out evaluation after a block (success rate, return, cost)."""
     sig_controller = Signal(object)
     """(DrivingController): a block started (the window wires the dashboard and pause)."""
 
@@ -237,6 +239,9 @@ class SessionFlow(QObject):
                               button_sources=[self.keyboard], input_source=inp)
         self.controller = c
         c.sig_events.connect(self.backend.record_events)
+        c.sig_events.connect(self._on_events)
+        every = self.backend.checkpoint_every
+        self._next_ckpt = (rt.loop.stats.env_steps // every + 1) * every
         c.sig_pause.connect(self._on_pause)
         c.sig_block_finished.connect(self._on_block_finished)
         c.sig_error.connect(self._on_train_error)
@@ -266,11 +271,68 @@ class SessionFlow(QObject):
         self.backend.add_note(f"training error: {message.splitlines()[0] if message else ''}")
         self.sig_training_error.emit(message)
 
+    def _on_events(self, _events: list) -> None:
+        """Checkpoint every ``checkpoint_every`` env steps, at an episode boundary (resume point)."""
+        blk, c = self.backend.block, self.controller
+        if blk is None or c is None or not blk.train or not blk.loop.at_episode_boundary:
+            return
+        if blk.loop.stats.env_steps >= self._next_ckpt:
+            self.backend.save_checkpoint()
+            every = self.backend.checkpoint_every
+            self._next_ckpt = (blk.loop.stats.env_steps // every + 1) * every
+
     def _on_block_finished(self) -> None:
-        steps = self.controller.sim_steps if self.controller else None
+        c = self.controller
+        steps = c.block_steps_done() if c else 0
+        blk = self.backend.block
         self.stop_block()
-        self.backend.end_block(steps or 0)
-        self.next()
+        if blk is not None and blk.train and self.backend.test_episodes > 0:
+            self._evaluate(blk, steps)
+        else:
+            self.backend.end_block(steps)
+            self.next()
+
+    def _evaluate(self, blk: Any, steps: int) -> None:
+        """The learning agent alone on the held-out maps, one episode per event-loop turn.
+
+        MetaDrive can only be rebuilt on the main thread, so this runs here, between events,
+        while the participant sees a rest screen; the screen says how far it is.
+        """
+        from PySide6.QtCore import QTimer
+
+        from agsa.evaluation import run_episode
+
+        env = self.backend.ensure_env()
+        ckpt = self.backend.save_checkpoint() if blk.loop.at_episode_boundary else None
+        seeds = self.backend.evaluation_seeds()
+        screen = TextScreen("Short break", "Please rest for a moment while the agent is tested on new roads.\n\n"
+                            "The next screen appears by itself.", [], subtitle="")
+        self.sig_screen.emit("evaluation", screen)
+        policy = blk.loop.agents.policy
+        stats: list[Any] = []
+
+        def one() -> None:
+            if self.done:
+                return
+            try:
+                if not stats:
+                    env.use_split("test")
+                stats.append(run_episode(env, lambda o, _t: policy.act(o, explore=False), seeds[len(stats)]))
+                screen.subtitle.setText(f"Testing the agent: {len(stats)} of {len(seeds)}")
+                screen.subtitle.setVisible(True)
+                if len(stats) < len(seeds):
+                    QTimer.singleShot(0, one)
+                    return
+                summary = self.backend.record_evaluation(stats, ckpt)
+                self.sig_evaluation.emit(summary)
+            except Exception as exc:  # a failed evaluation must not lose the block
+                log.exception("held-out evaluation failed")
+                self.sig_training_error.emit(f"evaluation failed: {type(exc).__name__}: {exc}")
+            env.use_split("train")
+            self.backend.end_block(steps)
+            self.next()
+
+        QTimer.singleShot(50, one)
 
     def stop_block(self) -> None:
         """Stop the timer and join the training thread (quitting, errors, block end)."""

@@ -31,7 +31,7 @@ scheme = "fixed"
 fixed = ["agsa", "pvp"]
 
 [environment]
-horizon = 400
+horizon = 300
 control_hz = 40.0
 
 [environment.train_maps]
@@ -45,8 +45,8 @@ num_scenarios = 2
 [blocks]
 env_steps = 50
 practice_steps = 10
-test_episodes = 0
-checkpoint_every = 1000
+test_episodes = 1
+checkpoint_every = 30
 
 [texts]
 consent = "assets/consent_v1.md"

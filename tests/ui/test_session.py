@@ -60,6 +60,10 @@ def test_simulated_participant_whole_session(qtbot, store, protocol_file, tmp_pa
     assert {(a["condition"], a["item_id"]) for a in answers} == {
         (c, i) for c in ("agsa", "pvp") for i in ("performance", "anxiety", "devotion")}
     assert len(store.steps(blocks[1]["block_id"])) >= 50
+    evals = store.query("SELECT * FROM evaluations WHERE block_id IN (?, ?)", (blocks[1]["block_id"],
+                                                                          blocks[2]["block_id"]))
+    assert len(evals) == 2 and all(e["episodes"] == 1 for e in evals)  # held-out test after each block
+    assert "success" in w.dashboard.last_eval
     kinds = {r["kind"] for r in store.query("SELECT kind FROM device_events WHERE session_id = ?", (sid,))}
     assert {"connected", "latency_setting"} <= kinds  # driving went through the devices core
     out = w.export()
