@@ -156,6 +156,9 @@ class SessionFlow(QObject):
                             [Action("Start driving", "start", "S", primary=True)])
         screen.sig_chosen.connect(lambda _v: self.drive())
         self.sig_screen.emit("block_intro", screen)
+        rest = self.backend.protocol.model.blocks.break_between_blocks_s
+        if self.backend.session.blocks_done > 0 and rest > 0:  # the protocol's minimum rest between blocks
+            screen.hold(int(round(rest)))
 
     def _human_gated(self, plan: BlockPlan) -> bool:
         return self.backend.human_gated(plan)

@@ -177,3 +177,34 @@ def test_training_error_reaches_the_operator(qtbot, store, protocol_file, monkey
     t = time.monotonic()
     w.close()
     assert time.monotonic() - t < 10
+
+
+def test_evaluation_at_alert_and_quit_needs_confirmation(qtbot, store, protocol_file):
+    text = protocol_file.read_text().replace("test_episodes = 1", 'test_episodes = 0\nevaluation_timing = "at-alert"')
+    protocol_file.write_text(text)
+    answers = [False, True]
+    w = make_window(store, protocol_file, confirm=lambda _t, _m: answers.pop(0))
+    qtbot.addWidget(w)
+    w.show()
+    w.start_screen.start_button.click()
+    for key in (Qt.Key_A, Qt.Key_Return, Qt.Key_Return):  # consent, instructions, block intro
+        qtbot.keyClick(flow_widget(w), key)
+    c, d = w.flow.controller, w.driving
+    qtbot.waitUntil(lambda: c.phase == "alert", timeout=20_000)
+    assert d.current_prompt() is d.eval_prompt  # asked at the alert, before driving
+    qtbot.keyClick(d, Qt.Key_Space)
+    assert c.phase == "alert"  # the answer comes first
+    qtbot.keyClick(d, Qt.Key_N)
+    qtbot.keyClick(d, Qt.Key_Return)
+    assert c.phase == "alert" and d.current_prompt() is None
+    qtbot.keyClick(d, Qt.Key_Space)
+    assert c.phase == "human"
+    qtbot.waitUntil(lambda: c.phase in ("handback", "agent", "alert") and c.phase != "human", timeout=10_000)
+    store.flush()
+    tk = store.takeovers(w.flow.backend.block.plan.block_id)[0]
+    assert tk["status"] == "finished" and tk["evaluation"] == 0 and tk["evaluation_rt_s"] > 0
+    sid = w.flow.backend.session_id
+    w.close()  # the operator answers "no": the session goes on
+    assert w.flow is not None and not w.flow.done and answers == [True]
+    w.close()
+    assert store.session(sid)["status"] == "interrupted"

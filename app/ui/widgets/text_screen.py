@@ -74,6 +74,35 @@ class TextScreen(QWidget):
         self._armed: str | None = None
         self._done = False
 
+    def hold(self, seconds: int, text: str = "Please rest. You can continue in {s} s.") -> None:
+        """Disable the actions for a minimum rest (between blocks), showing a countdown."""
+        from PySide6.QtCore import QTimer
+
+        self._hold_left = int(seconds)
+        if self._hold_left <= 0:
+            return
+        self._done = True
+        for b in self.buttons.values():
+            b.setEnabled(False)
+        self.subtitle.setVisible(True)
+        self.subtitle.setText(text.format(s=self._hold_left))
+        timer = QTimer(self)
+        timer.setInterval(1000)
+
+        def tick() -> None:
+            self._hold_left -= 1
+            if self._hold_left > 0:
+                self.subtitle.setText(text.format(s=self._hold_left))
+                return
+            timer.stop()
+            self.subtitle.setText("You can continue now.")
+            self._done = False
+            for b in self.buttons.values():
+                b.setEnabled(True)
+
+        timer.timeout.connect(tick)
+        timer.start()
+
     def reset(self) -> None:
         self._armed = None
         self._done = False

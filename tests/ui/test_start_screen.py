@@ -1,0 +1,45 @@
+"""The operator start screen against a real study database (no simulator needed)."""
+
+from __future__ import annotations
+
+from PySide6.QtCore import Qt
+
+from app.ui.start_screen import StartScreen, suggest_id
+
+
+def test_suggest_id_matches_pattern():
+    assert suggest_id(r"^P[0-9]{3,6}$", 7) == "P007"
+    assert suggest_id(r"^S[0-9]{4}$", 12) == "S0012"
+
+
+def test_new_participant_pattern_duplicates_and_withdraw(qtbot, themed, store, protocol_file):
+    answers = []
+    screen = StartScreen(store, [protocol_file], confirm=lambda _t, _m: answers.pop(0))
+    qtbot.addWidget(screen)
+    assert screen.id_edit.text() == "P001" and screen.start_button.isEnabled()
+    screen.id_edit.clear()
+    qtbot.keyClicks(screen.id_edit, "Anna")  # a name, not a code
+    assert not screen.start_button.isEnabled() and "must match" in screen.error.text()
+    screen.id_edit.clear()
+    qtbot.keyClicks(screen.id_edit, "P010")
+    assert screen.start_button.isEnabled()
+    qtbot.keyClicks(screen.operator_edit, "AB")
+    started = []
+    screen.sig_start.connect(started.append)
+    screen.start_button.setFocus()
+    qtbot.keyClick(screen.start_button, Qt.Key_Space)  # keyboard only
+    assert len(started) == 1 and started[0].participant_id == "P010" and started[0].operator == "AB"
+    assert store.participant("P010")["condition_order"] == ["agsa", "pvp"]
+    screen.refresh()
+    assert screen.id_edit.text() == "P002"  # next free number
+    screen.id_edit.setText("P010")
+    assert not screen.start_button.isEnabled() and "already exists" in screen.error.text()
+    assert screen.participants.count() == 1
+    screen.participants.setCurrentRow(0)
+    answers[:] = [False]
+    screen.withdraw()  # the operator says no: nothing happens
+    assert store.participant("P010") is not None
+    answers[:] = [True]
+    screen.withdraw()
+    assert store.participant("P010") is None and "withdrawn" in screen.status.text()
+    assert screen.participants.count() == 0
