@@ -123,6 +123,11 @@ class GateConfig:
     """Linear decay length of epsilon in environment steps."""
     q_init_bias: float = 0.0
     """Initial bias of Q_g(s,1) - Q_g(s,0) head; negative starts the gate reluctant to intervene."""
+    takeover_budget: float = 0.0
+    """Option (not in the paper): besides Eq. 1, Q_g(s,1) - Q_g(s,0) must be in the top
+    `takeover_budget` fraction of the gate's last `budget_window` decisions; 0 = off (paper)."""
+    budget_window: int = 1000
+    """Decisions over which the takeover budget's quantile is taken."""
 
 
 @dataclass(frozen=True)

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import copy
 import math
+from collections import deque
 from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
@@ -39,6 +40,9 @@ from agsa.buffers import GateBatch, RingBuffer
 from agsa.config import AGSAConfig, GateConfig
 from agsa.nets import DiscreteQ, clone_state, soft_update
 from agsa.reward_model import RewardModel
+
+BUDGET_MIN_HISTORY = 20
+"""Decisions seen before the takeover budget applies (until then Eq. 1 alone decides)."""
 
 
 @dataclass(frozen=True)
@@ -110,6 +114,15 @@ class ValueGate:
         self.q = DiscreteQ(obs_dim, cfg.hidden, cfg.q_init_bias)
         self.q.eval()
         self.rng = rng
+        self._recent: deque[float] = deque(maxlen=cfg.budget_window)
+        """Recent Q_g(s,1) - Q_g(s,0), for the takeover budget option."""
+
+    def budget_threshold(self) -> float:
+        """Advantage a takeover must exceed: 0 (Eq. 1), or the budget's running quantile if higher."""
+        b = self.cfg.takeover_budget
+        if b <= 0.0 or len(self._recent) < BUDGET_MIN_HISTORY:
+            return 0.0
+        return max(0.0, float(np.quantile(np.fromiter(self._recent, float), 1.0 - b)))
 
     @torch.no_grad()
     def q_values(self, obs: np.ndarray) -> tuple[float, float]:
@@ -119,22 +132,26 @@ class ValueGate:
     def decide(self, obs: np.ndarray, agent_action: np.ndarray, env_step: int) -> GateDecision:
         q0, q1 = self.q_values(obs)
         tendency = 1.0 / (1.0 + math.exp(-(q1 - q0)))
+        threshold = self.budget_threshold()
+        if self.cfg.takeover_budget > 0.0:
+            self._recent.append(q1 - q0)
         eps = epsilon_at(self.cfg, env_step)
         # Draw every step (even at eps = 0) so the RNG stream does not depend on the schedule.
         u, coin = self.rng.random(), self.rng.random()
         if u < eps:
             return GateDecision(bool(coin < 0.5), tendency, q0, q1, explored=True)
-        return GateDecision(q1 > q0, tendency, q0, q1)  # Eq. 1: strict inequality
+        return GateDecision(q1 - q0 > threshold, tendency, q0, q1)  # Eq. 1 (strict) when threshold = 0
 
     def load_weights(self, weights: dict[str, Any]) -> None:
         self.q.load_state_dict(weights["q"])
 
     def state_dict(self) -> dict[str, Any]:
-        return {"rng": self.rng.bit_generator.state, "q": clone_state(self.q)}
+        return {"rng": self.rng.bit_generator.state, "q": clone_state(self.q), "recent": list(self._recent)}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.rng.bit_generator.state = state["rng"]
         self.q.load_state_dict(state["q"])
+        self._recent = deque(state.get("recent", []), maxlen=self.cfg.budget_window)
 
 
 class ValueGateLearner:

@@ -110,3 +110,17 @@ def test_centred_gate_takes_over_there_and_nowhere_else():
     safe = [0, 1, 2, 3, 4, 10]
     assert (adv[safe] < 0).all(), f"advantage on safe cells {np.round(adv[safe], 2)}"
     assert set(asked) == {5} and crashed == 0
+
+
+def test_takeover_budget_option_keeps_only_the_top_advantages():
+    cfg = GateConfig(hidden=(8,), takeover_budget=0.2, budget_window=200)
+    gate = ValueGate(OBS, cfg, np.random.default_rng(0))
+    with torch.no_grad():  # every state prefers a takeover under Eq. 1 alone
+        gate.q.net[-1].bias[1] += 5.0
+    rng = np.random.default_rng(1)
+    took = [gate.decide(rng.normal(size=OBS).astype(np.float32), np.zeros(ACT), t).intervene for t in range(400)]
+    rate = np.mean(took[100:])
+    assert 0.1 < rate < 0.3, f"takeover rate under a 0.2 budget: {rate:.2f}"
+    paper = ValueGate(OBS, GateConfig(hidden=(8,)), np.random.default_rng(0))
+    paper.q.load_state_dict(gate.q.state_dict())
+    assert all(paper.decide(rng.normal(size=OBS).astype(np.float32), np.zeros(ACT), 0).intervene for _ in range(50))
