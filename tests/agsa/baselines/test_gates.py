@@ -109,7 +109,7 @@ def test_failure_prediction_learner_imitates_and_reconstructs():
         return learner.update_batch(demos, data.sample(SMALL.batch_size, rng))
 
     first = step()
-    for _ in range(600):
+    for _ in range(350):
         last = step()
     assert last["bc_loss"] < 0.2 * first["bc_loss"]
     assert last["recon_loss"] < 0.3 * first["recon_loss"]

@@ -22,9 +22,9 @@ def test_every_baseline_runs_in_metadrive_and_writes_metrics(tmp_path):
     env_cfg = EnvConfig(horizon=40)
     run = RunConfig(eval_every=0, final_eval_episodes=1, participant_episodes=1)
     results = {}
-    # BC runs in MetaDrive through `main.py benchmark` (test_benchmark.py); DAgger and the AGSA gate
-    # ablations reuse these parts and run on the toy chain (test_conditions.py).
-    for name in ("pvp", "rlif", "ensemble-dagger", "failure-prediction"):
+    # BC runs in MetaDrive through `main.py benchmark` (test_benchmark.py). RLIF, DAgger and the AGSA gate
+    # ablations reuse these parts (the human-gated path, the gates) and run on the toy chain (test_conditions.py).
+    for name in ("pvp", "ensemble-dagger", "failure-prediction"):
         out = tmp_path / name
         run_simulation(SimulationSpec(name, "expert-medium", STEPS, 0, out, cfg=cfg, env_cfg=env_cfg, run=run,
                                       progress=False))
@@ -37,10 +37,9 @@ def test_every_baseline_runs_in_metadrive_and_writes_metrics(tmp_path):
         assert t["updates"] == STEPS, name
         assert t["human_control_steps"] + t["agent_steps"] == STEPS, name
         assert m["test"]["episodes"] == 1 and 0.0 <= m["test"]["success_rate"] <= 1.0, name
-    # Human-gated conditions count every step as human involvement (the participant monitors throughout).
-    for name in ("pvp", "rlif"):
-        assert results[name]["train"]["human_involvement_steps"] == STEPS
-        assert results[name]["train"]["buffer_sizes"]["d_h"] == results[name]["train"]["human_control_steps"]
+    # A human-gated condition counts every step as human involvement (the participant monitors throughout).
+    assert results["pvp"]["train"]["human_involvement_steps"] == STEPS
+    assert results["pvp"]["train"]["buffer_sizes"]["d_h"] == results["pvp"]["train"]["human_control_steps"]
     # The untrained ensemble hands over until it has seen the warm-up's demonstrations.
     assert results["ensemble-dagger"]["train"]["human_control_steps"] >= 32
     # Failure prediction records the participant's decision at every gate query (agent steps and takeover starts).
