@@ -15,6 +15,7 @@ import logging
 from typing import Any
 
 import numpy as np
+import shiboken6
 from PySide6.QtCore import QObject, Qt, QTimer
 from PySide6.QtTest import QTest
 from PySide6.QtWidgets import QWidget
@@ -92,9 +93,12 @@ class SimBot(QObject):
         c.sig_events.connect(self._on_events)
 
     def _later(self, fn, ms: int | None = None) -> None:
-        QTimer.singleShot(self.delay_ms if ms is None else ms, fn)
+        # The bot is the timer's context: when the window (and with it the bot) goes, so does the timer.
+        QTimer.singleShot(self.delay_ms if ms is None else ms, self, fn)
 
     def press(self, widget: QWidget, key: Qt.Key, text: str = "") -> None:
+        if not shiboken6.isValid(widget):  # the screen was replaced meanwhile
+            return
         self.keys_sent += 1
         QTest.keyClick(widget, key)
 
@@ -103,9 +107,16 @@ class SimBot(QObject):
         if name == "consent":
             self._later(lambda: self.press(widget, Qt.Key_A))
         elif name in ("instructions", "block_intro", "closing", "declined"):
-            self._later(lambda: self.press(widget, Qt.Key_Return))
+            self._later(lambda: self._press_until_gone(widget, Qt.Key_Return))
         elif name == "questionnaire" and isinstance(widget, QuestionnairePage):
             self._later(lambda: self._fill(widget))
+
+    def _press_until_gone(self, widget: QWidget, key: Qt.Key) -> None:
+        """Press, and press again later while the same screen is still up (e.g. a rest countdown)."""
+        if self.window._flow_widget is not widget or not shiboken6.isValid(widget) or not widget.isVisible():
+            return
+        self.press(widget, key)
+        self._later(lambda: self._press_until_gone(widget, key), 500)
 
     def _fill(self, page: QuestionnairePage) -> None:
         for k, bar in enumerate(page.bars):

@@ -46,6 +46,7 @@ num_scenarios = 2
 env_steps = 50
 practice_steps = 10
 test_episodes = 1
+break_between_blocks_s = 1.0
 checkpoint_every = 30
 
 [texts]
