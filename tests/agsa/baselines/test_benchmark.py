@@ -109,10 +109,10 @@ def test_benchmark_resumes_and_runs_only_unfinished_cells(tmp_path):
     assert len(rows) == 1 and rows[0]["seeds"] == "3"
     assert (out / "learning_curves.png").exists()
 
-    # Run again: nothing left to do. With other settings: refused, nothing mixed.
-    r = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=ROOT, timeout=120)
-    assert r.returncode == 0 and "0 to run" in r.stdout, r.stdout + r.stderr
-    (new / "metrics.json").unlink()
-    r = subprocess.run([*cmd[:-4], "--env-steps", "61", *cmd[-2:]], capture_output=True, text=True, env=env,
-                       cwd=ROOT, timeout=120)
-    assert r.returncode == 2 and "other settings" in r.stderr
+    # Run again (in-process, the same entry point): nothing left to do. With other settings: refused.
+    argv = dict(protocol=protocol, conditions="bc", seeds="0,1,2", env_steps=60, test_episodes=1, out=out)
+    before = (new / "metrics.json").stat().st_mtime_ns
+    assert bench.run(_args(**argv)) == 0
+    assert (new / "metrics.json").stat().st_mtime_ns == before
+    with pytest.raises(UserError, match="other settings"):
+        bench.run(_args(**{**argv, "env_steps": 61}))
