@@ -93,7 +93,11 @@ class StartScreen(QWidget):
         outer.addLayout(cols, 1)
 
         new = QGroupBox("New participant")
-        form = QFormLayout(new)
+        new_lay = QVBoxLayout(new)
+        form = QFormLayout()
+        form.setVerticalSpacing(14)
+        new_lay.addLayout(form)
+        new_lay.addStretch(1)
         self.protocol_box = QComboBox()
         for p in self.protocols:
             self.protocol_box.addItem(f"{p.name} (v{p.model.study.version})", p)
@@ -105,7 +109,7 @@ class StartScreen(QWidget):
         form.addRow("Participant &ID", self.id_edit)
         self.order_label = QLabel("")
         self.order_label.setWordWrap(True)
-        form.addRow("Condition order", self.order_label)
+        form.addRow("Condition order\n(from the protocol)", self.order_label)
         self.operator_edit = QLineEdit()
         self.operator_edit.setMaxLength(8)
         self.operator_edit.setPlaceholderText("initials")
