@@ -64,6 +64,7 @@ def test_simulated_participant_whole_session(qtbot, store, protocol_file, tmp_pa
                                                                           blocks[2]["block_id"]))
     assert len(evals) == 2 and all(e["episodes"] == 1 for e in evals)  # held-out test after each block
     assert "success" in w.dashboard.last_eval
+    assert w.dashboard.env_steps >= 100 and w.dashboard.takeovers >= 3 and w.dashboard.updates > 0
     kinds = {r["kind"] for r in store.query("SELECT kind FROM device_events WHERE session_id = ?", (sid,))}
     assert {"connected", "latency_setting"} <= kinds  # driving went through the devices core
     out = w.export()
