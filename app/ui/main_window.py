@@ -13,7 +13,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from PySide6.QtCore import Qt, Signal
+from PySide6.QtCore import Qt, QTimer, Signal
 from PySide6.QtGui import QCloseEvent, QKeySequence, QShortcut
 from PySide6.QtWidgets import QLabel, QMainWindow, QMessageBox, QStackedWidget, QVBoxLayout, QWidget
 
@@ -81,6 +81,12 @@ class MainWindow(QMainWindow):
         self.stack.addWidget(self.driving)
         self._flow_widget: QWidget | None = None
         self.screen_name = "start"
+        # Wheel/CAN buttons on the screens outside driving (where nobody else polls the device).
+        self._idle_connected: set[int] = set()
+        self.idle_timer = QTimer(self)
+        self.idle_timer.setInterval(50)
+        self.idle_timer.timeout.connect(self._poll_idle_device)
+        self.idle_timer.start()
         QShortcut(QKeySequence(Qt.Key_F11), self, activated=self.toggle_full_screen)
         QShortcut(QKeySequence("Ctrl+D"), self, activated=self.toggle_dashboard)
         QShortcut(QKeySequence("Ctrl+Q"), self, activated=self.request_quit)
@@ -127,6 +133,34 @@ class MainWindow(QMainWindow):
             self.stack.addWidget(widget)
         self.stack.setCurrentWidget(target)
         target.setFocus(Qt.OtherFocusReason)
+
+    # -- wheel buttons outside the driving screen ------------------------------------------------
+    IDLE_BUTTON_KEYS = {"confirm": Qt.Key_Return, "yes": Qt.Key_Right, "better": Qt.Key_Right,
+                        "no": Qt.Key_Left, "worse": Qt.Key_Left, "same": Qt.Key_Down, "hand_back": Qt.Key_Up}
+    """Device button -> the key it stands for on consent, instructions and questionnaire screens."""
+
+    def _poll_idle_device(self) -> None:
+        dev = self.device
+        if dev is self.keyboard or getattr(dev, "kind", "") == "simulated" or self.screen_name == "driving":
+            return
+        if id(dev) not in self._idle_connected:
+            dev.sig_button.connect(self.on_idle_button)
+            self._idle_connected.add(id(dev))
+        if getattr(dev, "connected", False):
+            dev.poll()  # emits sig_button for new presses
+
+    def on_idle_button(self, name: str, _t: float = 0.0) -> None:
+        """A wheel button on a participant screen: the same as its key (Enter, arrows)."""
+        key = self.IDLE_BUTTON_KEYS.get(name)
+        widget = self._flow_widget
+        if key is None or widget is None or self.screen_name == "driving" or self.stack.currentWidget() is not widget:
+            return
+        from PySide6.QtCore import QEvent
+        from PySide6.QtGui import QKeyEvent
+        from PySide6.QtWidgets import QApplication
+
+        for kind in (QEvent.KeyPress, QEvent.KeyRelease):
+            QApplication.sendEvent(widget, QKeyEvent(kind, key, Qt.NoModifier))
 
     # -- sessions -------------------------------------------------------------------------------
     def start_session(self, req: NewSessionRequest) -> None:
@@ -265,6 +299,7 @@ class MainWindow(QMainWindow):
             self.flow.stop_block()
             self.flow.backend.close()
             self.flow = None
+        self.idle_timer.stop()
         self.dashboard.timer.stop()
         self.dashboard.close()
         self.sound.close()

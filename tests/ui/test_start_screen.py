@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from psygnal import Signal
 from PySide6.QtCore import Qt
 
 from app.ui.start_screen import StartScreen, suggest_id
@@ -43,3 +44,41 @@ def test_new_participant_pattern_duplicates_and_withdraw(qtbot, themed, store, p
     screen.withdraw()
     assert store.participant("P010") is None and "withdrawn" in screen.status.text()
     assert screen.participants.count() == 0
+
+
+class ButtonBox:
+    """Stands in for a wheel's buttons (no USB/CAN hardware here): only the InputDevice surface."""
+
+    kind = "joystick"
+    sig_button = Signal(str, float)
+
+    def __init__(self):
+        self.connected = True
+        self.polls = 0
+        self._pending: list[str] = []
+
+    def press(self, name: str) -> None:
+        self._pending.append(name)
+
+    def poll(self):
+        self.polls += 1
+        for name in self._pending:
+            self.sig_button.emit(name, 0.0)
+        self._pending.clear()
+
+
+def test_wheel_buttons_answer_participant_screens(qtbot, themed, store, protocol_file):
+    from app.ui.main_window import MainWindow
+
+    w = MainWindow(store, [protocol_file], confirm=lambda _t, _m: True)
+    box = ButtonBox()
+    w.device = box
+    qtbot.addWidget(w)
+    w.show()
+    w.start_screen.start_button.click()
+    assert w.screen_name == "consent"
+    box.press("confirm")  # the wheel's confirm button agrees (the primary action)
+    qtbot.waitUntil(lambda: w.screen_name == "instructions", timeout=2000)
+    assert box.polls > 0 and store.consents(w.flow.backend.session_id)[0]["agreed"] == 1
+    w.flow.finish("interrupted")
+    w.close()
