@@ -44,6 +44,14 @@ TRAIN_LOG_FIELDS = [
     "train_safety_cost",
     "episodes",
     "mean_gate_tendency",
+    "actor_loss",
+    "qf_loss",
+    "qf1",
+    "gate_loss",
+    "gate_q",
+    "rm_loss",
+    "rm_accuracy",
+    "other_stats",
 ]
 
 CURVE_FIELDS = [
@@ -152,7 +160,11 @@ def run_simulation(spec: SimulationSpec, on_event: Callable[[Event], None] | Non
     )
     owed = 0.0
     since_publish = 0
-    train_log: list[dict[str, Any]] = []
+    # Written row by row (flushed) so a long run can be watched while it trains.
+    log_fh = (out / "train_log.csv").open("a" if spec.resume else "w", newline="")
+    log_writer = csv.DictWriter(log_fh, fieldnames=TRAIN_LOG_FIELDS, restval="")
+    if log_fh.tell() == 0:
+        log_writer.writeheader()
     window = {"human": 0, "steps": 0, "tendency": 0.0, "n_tendency": 0}
     last_stats: dict[str, float] = {}
     last_eval = "-"
@@ -176,7 +188,9 @@ def run_simulation(spec: SimulationSpec, on_event: Callable[[Event], None] | Non
                         window["n_tendency"] += 1
             if window["steps"] >= TRAIN_LOG_EVERY:
                 s_ = loop.stats
-                train_log.append({
+                known = {k: round(v, 5) for k, v in last_stats.items() if k in TRAIN_LOG_FIELDS}
+                other = {k: round(v, 5) for k, v in last_stats.items() if k not in TRAIN_LOG_FIELDS}
+                log_writer.writerow({
                     "env_step": s_.env_steps,
                     "wall_seconds": round(time.perf_counter() - t_start, 2),
                     "window_attention_rate": window["human"] / window["steps"],
@@ -185,8 +199,10 @@ def run_simulation(spec: SimulationSpec, on_event: Callable[[Event], None] | Non
                     "train_safety_cost": s_.total_cost,
                     "episodes": s_.episodes_done,
                     "mean_gate_tendency": window["tendency"] / max(1, window["n_tendency"]),
-                    **{k: round(v, 5) for k, v in last_stats.items()},
+                    **known,
+                    "other_stats": json.dumps(other) if other else "",
                 })
+                log_fh.flush()
                 window = {"human": 0, "steps": 0, "tendency": 0.0, "n_tendency": 0}
             since_publish += n_steps
             if since_publish >= run.publish_every:
@@ -261,11 +277,7 @@ def run_simulation(spec: SimulationSpec, on_event: Callable[[Event], None] | Non
         w = csv.DictWriter(fh, fieldnames=CURVE_FIELDS)
         w.writeheader()
         w.writerows(curve)
-    with (out / "train_log.csv").open("w", newline="") as fh:
-        extra_keys = sorted({k for r in train_log for k in r} - set(TRAIN_LOG_FIELDS))
-        w = csv.DictWriter(fh, fieldnames=TRAIN_LOG_FIELDS + extra_keys, restval="")
-        w.writeheader()
-        w.writerows(train_log)
+    log_fh.close()
     log.info("wrote %s", out / "metrics.json")
     return metrics
 
