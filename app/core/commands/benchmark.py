@@ -7,7 +7,8 @@
 Every cell is one ``main.py simulate`` subprocess writing into ``OUT/cells/<cond>__<participant>__s<seed>/``;
 at most ``--jobs`` (default: the cores available) run at a time. The grid is resumable: a cell whose
 ``metrics.json`` exists and parses is not rerun, so an interrupted benchmark continues where it
-stopped. ``OUT/grid.json`` pins the settings every cell shares (protocol, env steps, test episodes);
+stopped; with ``--checkpoint-every`` a cell that was interrupted mid-run resumes from its own
+``checkpoint.pt``. ``OUT/grid.json`` pins the settings every cell shares (protocol, env steps, evaluation, ``--set``);
 rerunning into the same folder with different settings is refused rather than mixing results.
 
 Outputs, rewritten from all finished cells after every run:
@@ -81,6 +82,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--test-episodes", type=int, default=None, help="test episodes per run (default: the protocol's)")
     p.add_argument("--eval-every", type=int, default=None, help="env steps between learning-curve evaluations")
     p.add_argument("--eval-episodes", type=int, default=None, help="test episodes per learning-curve evaluation")
+    p.add_argument("--checkpoint-every", type=int, default=None,
+                   help="env steps between cell checkpoints; an interrupted cell then resumes from its checkpoint.pt")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="AGSAConfig override passed to every cell's simulate, e.g. updates_per_step=0.5 (repeatable)")
     p.add_argument("--jobs", type=int, default=None, help="parallel runs (default: the cores available)")
     p.add_argument("--out", required=True, type=Path, help="output folder (resumable)")
     p.add_argument("--dry-run", action="store_true", help="list the cells and their state, run nothing")
@@ -137,6 +142,8 @@ def _grid_settings(args: argparse.Namespace) -> dict[str, Any]:
         "test_episodes": args.test_episodes,
         "eval_every": args.eval_every,
         "eval_episodes": args.eval_episodes,
+        "set": list(args.set),
+        "checkpoint_every": args.checkpoint_every,
     }
 
 
@@ -145,7 +152,8 @@ def _pin_settings(out: Path, settings: dict[str, Any]) -> None:
     path = out / "grid.json"
     if path.exists():
         old = json.loads(path.read_text())
-        diff = {k: (old.get(k), v) for k, v in settings.items() if old.get(k) != v}
+        # Empty and absent mean the same (a folder made before a setting existed).
+        diff = {k: (old.get(k), v) for k, v in settings.items() if (old.get(k) or None) != (v or None)}
         if diff:
             what = "; ".join(f"{k}: {a!r} there, {b!r} now" for k, (a, b) in diff.items())
             raise UserError(f"{path} was made with other settings ({what}); use another --out")
@@ -211,6 +219,13 @@ def simulate_command(cell: Cell, settings: dict[str, Any], cell_dir: Path) -> li
         cmd += ["--eval-every", str(settings["eval_every"])]
     if settings["eval_episodes"] is not None:
         cmd += ["--eval-episodes", str(settings["eval_episodes"])]
+    for item in settings.get("set", []):
+        cmd += ["--set", item]
+    if settings.get("checkpoint_every"):
+        cmd += ["--checkpoint-every", str(settings["checkpoint_every"])]
+        # An interrupted cell continues from its last checkpoint instead of starting over.
+        if (cell_dir / "checkpoint.pt").exists():
+            cmd += ["--resume", str(cell_dir / "checkpoint.pt")]
     return cmd
 
 

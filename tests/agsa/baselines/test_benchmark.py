@@ -46,6 +46,17 @@ def test_grid_names_are_checked():
         bench.parse_grid(_args(protocol="x.toml", conditions="pvp", seeds="0,a", env_steps=10, out="o"))
 
 
+def test_interrupted_cell_resumes_from_its_checkpoint(tmp_path):
+    args = _args(protocol="x.toml", conditions="pvp", env_steps=10, checkpoint_every=5, out=tmp_path)
+    settings = bench._grid_settings(args)
+    cell = bench.parse_grid(args)[0]
+    cmd = bench.simulate_command(cell, settings, tmp_path)
+    assert cmd[cmd.index("--checkpoint-every") + 1] == "5" and "--resume" not in cmd
+    (tmp_path / "checkpoint.pt").write_bytes(b"")
+    cmd = bench.simulate_command(cell, settings, tmp_path)
+    assert cmd[cmd.index("--resume") + 1] == str(tmp_path / "checkpoint.pt")
+
+
 def test_one_benchmark_per_folder(tmp_path):
     with bench._lock(tmp_path):
         assert (tmp_path / "benchmark.lock").read_text().isdigit()
