@@ -194,8 +194,6 @@ class DrivingController(QObject):
             self.sig_alert.emit()
             self._enter("alert", ask_evaluation=self.block.evaluation_at_alert)
         elif state == "HUMAN":
-            if self.phase not in ("human",):
-                self._segment_steps = 0 if self.block.human_gated else self._segment_steps
             self._enter("human", steps_left=self._steps_left())
         elif state == "ASK_EVALUATION":
             self.timer.stop()

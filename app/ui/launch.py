@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import os
 import sys
 from pathlib import Path
 
@@ -62,7 +61,7 @@ def build(args: argparse.Namespace):
     if sim:
         if not sim.startswith("sim:"):
             raise UserError(f"--participant must be sim:<profile>, got {sim!r}")
-        from app.ui.sim_bot import SimBot, SimDriverDevice  # noqa: F401 - device built by the bot
+        from app.ui.sim_bot import SimBot
 
         window = MainWindow(**window_kwargs, confirm=lambda _t, _m: True)
         bot = SimBot(window, sim, seed=args.seed)
@@ -114,6 +113,3 @@ def run(args: argparse.Namespace) -> int:
         return 0 if status["value"] == "completed" else 1
     return 0
 
-
-if __name__ == "__main__":  # pragma: no cover
-    os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
