@@ -81,8 +81,8 @@ class SessionBackend:
     def consent_text(self) -> str:
         return self.session.consent_text()
 
-    def record_consent(self, agreed: bool) -> None:
-        self.session.give_consent(agreed)
+    def record_consent(self, agreed: bool, choices: dict[str, bool] | None = None) -> None:
+        self.session.give_consent(agreed, choices)
 
     def instructions_done(self) -> None:
         if self.session.state == SessionState.INSTRUCTIONS:

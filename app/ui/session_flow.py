@@ -117,15 +117,37 @@ class SessionFlow(QObject):
 
     def _on_consent(self, value: str) -> None:
         agreed = value == "agree"
-        self.backend.record_consent(agreed)
         if agreed:
-            self.next()
+            self._ask_consent_choices(list(self.backend.protocol.model.texts.consent_choices), {})
             return
+        self.backend.record_consent(False)
         self.done = True
         screen = TextScreen("Thank you", "You chose not to take part. Nothing else has been recorded.\n\n"
                             "Please tell the experimenter.", [Action("Close", "close", "C", primary=True)])
         screen.sig_chosen.connect(lambda _v: self.sig_finished.emit("declined"))
         self.sig_screen.emit("declined", screen)
+
+    def _ask_consent_choices(self, left: list[str], given: dict[str, bool]) -> None:
+        """The protocol's extra consent choices, one yes/no screen each, before consent is recorded."""
+        if not left:
+            self.backend.record_consent(True, given)
+            self.next()
+            return
+        from PySide6.QtWidgets import QVBoxLayout, QWidget
+
+        from app.ui.widgets.choice import Choice, ChoicePrompt
+
+        name = left[0]
+        screen = QWidget()
+        lay = QVBoxLayout(screen)
+        lay.setContentsMargins(80, 80, 80, 80)
+        prompt = ChoicePrompt(f"Do you agree to: {name}?", [Choice("Yes", True, "Y"), Choice("No", False, "N")],
+                              hint="This choice is optional for taking part. Press Y or N, then Enter.")
+        lay.addWidget(prompt)
+        screen.setFocusProxy(prompt)
+        prompt.sig_answered.connect(
+            lambda v, _rt: self._ask_consent_choices(left[1:], {**given, name: bool(v)}))
+        self.sig_screen.emit("consent_choice", screen)
 
     def show_instructions(self) -> None:
         text = self.backend.protocol.read_text("instructions") or "Drive safely and answer the questions."

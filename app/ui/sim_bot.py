@@ -106,6 +106,9 @@ class SimBot(QObject):
     def _on_screen(self, name: str, widget: Any) -> None:
         if name == "consent":
             self._later(lambda: self.press(widget, Qt.Key_A))
+        elif name == "consent_choice":
+            prompt = widget.focusProxy()
+            self._later(lambda: (self.press(prompt, Qt.Key_Y), self.press(prompt, Qt.Key_Return)))
         elif name in ("instructions", "block_intro", "closing", "declined"):
             self._later(lambda: self._press_until_gone(widget, Qt.Key_Return))
         elif name == "questionnaire" and isinstance(widget, QuestionnairePage):

@@ -82,3 +82,36 @@ def test_wheel_buttons_answer_participant_screens(qtbot, themed, store, protocol
     assert box.polls > 0 and store.consents(w.flow.backend.session_id)[0]["agreed"] == 1
     w.flow.finish("interrupted")
     w.close()
+
+
+def test_consent_choices_then_decline_path(qtbot, themed, store, protocol_file):
+    from app.ui.main_window import MainWindow
+
+    text = protocol_file.read_text().replace('consent_version = "1"',
+                                             'consent_version = "1"\nconsent_choices = ["video recording"]')
+    protocol_file.write_text(text)
+    w = MainWindow(store, [protocol_file], confirm=lambda _t, _m: True)
+    qtbot.addWidget(w)
+    w.show()
+    w.start_screen.start_button.click()
+    qtbot.keyClick(w._flow_widget, Qt.Key_A)
+    assert w.screen_name == "consent_choice"
+    prompt = w._flow_widget.focusProxy()
+    qtbot.keyClick(prompt, Qt.Key_N)
+    qtbot.keyClick(prompt, Qt.Key_Return)
+    assert w.screen_name == "instructions"
+    sid = w.flow.backend.session_id
+    assert store.consents(sid)[0]["choices"] == {"video recording": False}
+    w.flow.finish("interrupted")
+    # a second participant declines: only the refusal is stored, the session ends
+    w.start_screen.refresh()
+    w.start_screen.start_button.click()
+    sid2 = w.flow.backend.session_id
+    qtbot.keyClick(w._flow_widget, Qt.Key_D)
+    qtbot.keyClick(w._flow_widget, Qt.Key_D)
+    assert w.screen_name == "declined"
+    assert [c["agreed"] for c in store.consents(sid2)] == [0]
+    assert store.session(sid2)["status"] == "aborted" and store.blocks(sid2) == []
+    qtbot.keyClick(w._flow_widget, Qt.Key_Return)
+    assert w.screen_name == "start"
+    w.close()
