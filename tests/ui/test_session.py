@@ -69,6 +69,9 @@ def test_simulated_participant_whole_session(qtbot, store, protocol_file, tmp_pa
     assert {"connected", "latency_setting"} <= kinds  # driving went through the devices core
     out = w.export()
     assert out is not None and (out / "participants.tsv").exists()
+    assert "Exported 1 participant" in w.start_screen.status.text()
+    index = w.report()
+    assert index is not None and index.exists(), w.start_screen.status.text()
     w.close()
 
 
