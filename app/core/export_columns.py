@@ -102,6 +102,13 @@ COLUMNS: dict[str, list[ColumnSpec]] = {
         C("success", "1 if the vehicle reached its destination at this step."),
         C("route_completion", "Fraction of the route completed."),
         C("done", "1 if the episode ended at this step."),
+        C("latency_ms", "Injected control latency: the delay drawn for the participant's input applied at this"
+          " step (remote-operation effect; 0 before any input was due; n/a: no latency injection, e.g. a"
+          " headless run).", "ms"),
+        C("input_age_ms", "Age of the applied input at this step: step time minus the time the input was read"
+          " from the device (the latency plus the wait for the control step; n/a: no latency injection).", "ms"),
+        C("speedup", "Simulation speed-up factor in force (simulated time per wall-clock time; n/a: no"
+          " latency injection)."),
     ],
     "takeovers": [
         *_BLOCK_ID,

@@ -213,7 +213,15 @@ CREATE TABLE withdrawals (                      -- tombstones: nothing else of t
 );
 """
 
-MIGRATIONS: list[str] = [MIGRATION_1]
+MIGRATION_2 = """
+-- What the participant experienced under remote-operation effects (app.core.devices.latency):
+-- NULL when no latency was injected (the headless runner, an app session without device settings).
+ALTER TABLE steps ADD COLUMN latency_ms   REAL;   -- delay drawn for the input applied at this step
+ALTER TABLE steps ADD COLUMN input_age_ms REAL;   -- step time minus that input's time (latency + wait)
+ALTER TABLE steps ADD COLUMN speedup      REAL;   -- simulation speed-up factor in force
+"""
+
+MIGRATIONS: list[str] = [MIGRATION_1, MIGRATION_2]
 """MIGRATIONS[i] upgrades schema version i to i + 1."""
 
 SCHEMA_VERSION = len(MIGRATIONS)

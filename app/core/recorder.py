@@ -10,6 +10,10 @@ Event types are matched by class name, so this module does not import agsa.loop
 and works with any object carrying the contract's fields:
 
 * ``StepRecord`` -> one buffered step row (committed within a second);
+* ``AppliedInput`` (app.core.devices.latency, what ``ParticipantInput.step`` returns) -> its
+  ``latency_ms``, ``input_age_ms`` and ``speedup`` go into the *next* step row of the same
+  batch (the app emits it ahead of the step's events); without one those columns stay NULL
+  (the headless runner, which injects no latency). ``set_step_input`` does the same directly;
 * ``TakeoverRequested`` -> a takeover row committed at once (status 'requested');
 * ``SegmentFinished`` -> that row completed with I, p and response times, committed at once;
 * ``EpisodeEnded`` -> one episode row, committed at once.
@@ -36,6 +40,8 @@ class Recorder:
         """Added to env_step (a resumed attempt whose fresh loop counts from 0 continues the checkpoint's count)."""
         self._open_takeover: int | None = None
         self._last_step: int | None = None
+        self._step_input: dict[str, float | None] | None = None
+        """Remote-operation effects for the next step row (AppliedInput.as_record())."""
         self.counts: dict[str, int] = {}
         self._loop: Any = None
 
@@ -52,8 +58,18 @@ class Recorder:
         self.store.flush()
 
     def record_all(self, events: Iterable[Any]) -> None:
-        for ev in events:
-            self.record(ev)
+        """Record one control step's events; an AppliedInput among them applies to this batch only."""
+        try:
+            for ev in events:
+                self.record(ev)
+        finally:
+            # A tick that executed no env step (the alert) must not lend its input to a later step.
+            self._step_input = None
+
+    def set_step_input(self, record: dict[str, Any] | None) -> None:
+        """Latency, input age and speedup of the next step row (``AppliedInput.as_record()``)."""
+        self._step_input = None if record is None else {
+            k: record.get(k) for k in ("latency_ms", "input_age_ms", "speedup")}
 
     def record(self, event: Any) -> None:
         kind = type(event).__name__
@@ -70,7 +86,13 @@ class Recorder:
             "episode", "map_seed", "controller", "agent_action", "executed_action", "gate_tendency", "gate_q0",
             "gate_q1", "cost", "reward", "success", "route_completion", "done")}
         row["env_step"] = self._last_step = self._step(ev)
+        if self._step_input is not None:
+            row.update(self._step_input)
+            self._step_input = None
         self.store.add_step(self.block_id, row)
+
+    def _on_AppliedInput(self, ev: Any) -> None:  # noqa: N802
+        self.set_step_input(ev.as_record())
 
     def _on_TakeoverRequested(self, ev: Any) -> None:  # noqa: N802
         self._open_takeover = self.store.add_takeover_request(self.block_id, self._step(ev),

@@ -53,7 +53,7 @@ DEFAULT_ID_PATTERN = r"^P[0-9]{3,6}$"
 _STEP_COLS = (
     "block_id", "env_step", "episode", "map_seed", "t_mono", "controller", "agent_steer", "agent_throttle",
     "exec_steer", "exec_throttle", "gate_tendency", "gate_q0", "gate_q1", "cost", "reward", "success",
-    "route_completion", "done",
+    "route_completion", "done", "latency_ms", "input_age_ms", "speedup",
 )
 _INSERT_STEP = f"INSERT OR REPLACE INTO steps ({', '.join(_STEP_COLS)}) VALUES ({', '.join('?' * len(_STEP_COLS))})"  # noqa: S608 - constant column list
 
@@ -322,7 +322,11 @@ class StudyStore:
 
     # -- steps (buffered) ---------------------------------------------------------------
     def add_step(self, block_id: int, rec: Any, t_mono: float | None = None) -> None:
-        """Buffer one control step (a StepRecord or a dict with its fields); committed within a second."""
+        """Buffer one control step (a StepRecord or a dict with its fields); committed within a second.
+
+        ``latency_ms``, ``input_age_ms`` and ``speedup`` (the participant's input under injected
+        latency, ``AppliedInput.as_record()``) are optional; missing ones are stored as NULL.
+        """
         now = time.monotonic()
         agent = _pair(_get(rec, "agent_action"))
         executed = _pair(_get(rec, "executed_action"))
@@ -334,6 +338,9 @@ class StudyStore:
             _opt_float(_get(rec, "gate_q1")),
             float(_get(rec, "cost", 0.0)), float(_get(rec, "reward", 0.0)), int(bool(_get(rec, "success", False))),
             _opt_float(_get(rec, "route_completion")), int(bool(_get(rec, "done", False))),
+            # Remote-operation effects (AppliedInput.as_record()); absent = none injected -> NULL.
+            _opt_float(_get(rec, "latency_ms")), _opt_float(_get(rec, "input_age_ms")),
+            _opt_float(_get(rec, "speedup")),
         )
         with self._lock:
             self._steps.append(row)

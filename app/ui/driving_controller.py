@@ -11,6 +11,13 @@ thread-safe) and costs ~17 ms of the 100 ms budget at 10 Hz.
 
 The simulation clock is the number of control steps taken (``sim_steps``); it advances only
 on ticks, so stopping the timer (pause, prompts with ``freeze``) stops it.
+
+With ``freeze_during_prompts`` off the alert does not stop the timer: it runs at
+``alert_slow_rate`` of the control rate and each tick calls ``loop.alert_step()`` (the car
+coasts; the loop records those steps as controller 'alert' and trains nothing on them) until
+the participant takes over. The feedback prompts after driving always freeze the clock.
+With ``prompt_timeout_s`` set, a prompt left unanswered that long (unpaused) emits
+``sig_prompt_timeout`` once; the prompt stays up, nothing is answered for the participant.
 """
 
 from __future__ import annotations
@@ -49,6 +56,11 @@ class BlockSpec:
     human_gated: bool = False
     """True: the participant takes over at will; no alerts, no gate meter."""
     freeze_during_prompts: bool = True
+    """False: the scene keeps moving during the alert, slowed to ``alert_slow_rate`` (protocol)."""
+    alert_slow_rate: float = 0.25
+    """Fraction of ``control_hz`` at which the scene moves during a slowed alert (protocol)."""
+    prompt_timeout_s: float | None = None
+    """Report a prompt unanswered for this long to the operator (protocol); None: never."""
     evaluation_at_alert: bool = False
     """Ask 'was taking over needed?' at the alert instead of after driving (protocol)."""
     practice: bool = False
@@ -61,7 +73,8 @@ class DrivingController(QObject):
     """(phase, info): 'agent' | 'alert' | 'human' | 'ask_evaluation' | 'ask_preference' |
     'handback' | 'paused' | 'resuming' | 'finished'; info carries e.g. steps_left, countdown."""
     sig_events = Signal(list)
-    """(events): the loop's events of one control step (StepRecord, TakeoverRequested, ...)."""
+    """(events): the loop's events of one control step (StepRecord, TakeoverRequested, ...), led by
+    the step's AppliedInput when the input comes through a ParticipantInput."""
     sig_frame = Signal(object)
     """(frame): the HxWx3 uint8 top-down frame rendered after a step."""
     sig_pause = Signal(bool, str, float)
@@ -73,6 +86,11 @@ class DrivingController(QObject):
     sig_block_finished = Signal()
     sig_error = Signal(str)
     """(message): an exception in a control step; the block is paused, the operator told."""
+    sig_prompt_timeout = Signal(str, float)
+    """(phase, seconds): the prompt 'alert' | 'ask_evaluation' | 'ask_preference' has waited
+    ``prompt_timeout_s`` without an answer (emitted once per prompt; it stays on screen)."""
+
+    PROMPT_PHASES = ("alert", "ask_evaluation", "ask_preference")
 
     def __init__(self, loop: Any, env: Any, device: InputDevice, participant: ScreenParticipant,
                  block: BlockSpec, settings: UiSettings | None = None, training: Any = None,
@@ -108,6 +126,10 @@ class DrivingController(QObject):
         self.count_timer = QTimer(self)
         self.count_timer.setInterval(self.settings.countdown_tick_ms)
         self.count_timer.timeout.connect(self._count)
+        self.prompt_timer = QTimer(self)
+        self.prompt_timer.setSingleShot(True)
+        self.prompt_timer.timeout.connect(self._prompt_timed_out)
+        self._prompt_shown: str | None = None
         self.button_sources = [device, *(b for b in (button_sources or []) if b is not device)]
         """Devices whose button presses steer the flow (the driving device and the keyboard)."""
         for src in self.button_sources:
@@ -128,6 +150,7 @@ class DrivingController(QObject):
     def stop(self) -> None:
         self.timer.stop()
         self.count_timer.stop()
+        self.prompt_timer.stop()
         for src in self.button_sources:
             try:
                 src.sig_button.disconnect(self.on_button)
@@ -136,13 +159,63 @@ class DrivingController(QObject):
 
     def _enter(self, phase: str, **info: Any) -> None:
         self.phase = phase
+        self._watch_prompt(phase)
         self.sig_phase.emit(phase, info)
+
+    # -- slowed alert and prompt timeout ------------------------------------------------------
+    @property
+    def slow_alert(self) -> bool:
+        """True when the scene keeps moving (slowed) during the alert instead of freezing."""
+        return not self.block.freeze_during_prompts and not self.block.human_gated
+
+    def _set_rate(self, fraction: float) -> None:
+        self.timer.setInterval(max(1, round(1000.0 / (self.block.control_hz * fraction))))
+
+    def _watch_prompt(self, phase: str) -> None:
+        """(Re)start the timeout clock when a prompt appears; stop it when none is shown."""
+        if self.block.prompt_timeout_s is None:
+            return
+        if phase not in self.PROMPT_PHASES:
+            self.prompt_timer.stop()
+            if phase != "paused":  # a pause keeps the prompt; it is timed afresh when shown again
+                self._prompt_shown = None
+            return
+        if phase != self._prompt_shown or not self.prompt_timer.isActive():
+            self._prompt_shown = phase
+            self.prompt_timer.start(max(1, round(self.block.prompt_timeout_s * 1000.0)))
+
+    def _prompt_timed_out(self) -> None:
+        if self.paused or self.phase not in self.PROMPT_PHASES or self.block.prompt_timeout_s is None:
+            return
+        log.warning("prompt '%s' unanswered after %.0f s", self.phase, self.block.prompt_timeout_s)
+        self.sig_prompt_timeout.emit(self.phase, float(self.block.prompt_timeout_s))
+
+    def _alert_tick(self) -> None:
+        """A slowed alert's tick: one coasting step (no participant input is applied)."""
+        self.tick_times.append(time.perf_counter())
+        try:
+            events = self.loop.alert_step()
+        except Exception as exc:
+            log.exception("alert step failed")
+            self.pause("error")
+            self.sig_error.emit(f"{type(exc).__name__}: {exc}")
+            return
+        stats = getattr(self.loop, "stats", None)
+        self.sim_steps = stats.env_steps - self._env0 if stats is not None else self.sim_steps + 1
+        self.sig_events.emit(list(events))
+        self.render()
+        if state_name(self.loop) != "ALERT":  # the episode ended while coasting: takeover withdrawn
+            self._set_rate(1.0)
+            self._enter("agent")
 
     # -- one control step -------------------------------------------------------------------
     def tick(self) -> None:
         if self.paused or self.finished:
             return
         state = state_name(self.loop)
+        if state == "ALERT" and self.slow_alert:
+            self._alert_tick()
+            return
         if state not in ("AGENT", "HUMAN"):
             self.timer.stop()  # the loop waits for the participant: the clock is frozen
             return
@@ -150,9 +223,11 @@ class DrivingController(QObject):
             self.finish()
             return
         self.tick_times.append(time.perf_counter())
+        applied = None
         if self.input_source is not None:
             speed = self.env.vehicle_state().get("speed_kmh") if hasattr(self.env, "vehicle_state") else None
-            self.participant.set_sample(self.input_source.step(speed).sample)
+            applied = self.input_source.step(speed)
+            self.participant.set_sample(applied.sample)
         else:
             self.participant.set_sample(self.device.poll())
         try:
@@ -169,7 +244,9 @@ class DrivingController(QObject):
             self._segment_steps += 1
         if self.training is not None:
             self.training.add_budget(self.updates_per_step)
-        self.sig_events.emit(list(events))
+        # The AppliedInput goes first: the recorder writes its latency, input age and speedup
+        # into this tick's step row (every step, agent or human: the input was polled either way).
+        self.sig_events.emit([applied, *events] if applied is not None else list(events))
         self.render()
         self._after_step()
 
@@ -187,7 +264,10 @@ class DrivingController(QObject):
     def _after_step(self) -> None:
         state = state_name(self.loop)
         if state == "ALERT":
-            self.timer.stop()
+            if self.slow_alert:
+                self._set_rate(self.block.alert_slow_rate)  # the scene moves on, slowed
+            else:
+                self.timer.stop()
             self._alert_t0 = time.monotonic()
             self._eval_at_alert = None
             self._segment_steps = 0
@@ -224,6 +304,7 @@ class DrivingController(QObject):
         self.sig_events.emit(list(self.loop.acknowledge_takeover() or []))
         self.sig_takeover_acknowledged.emit(reaction)
         self._enter("human", steps_left=self._steps_left())
+        self._set_rate(1.0)
         self.timer.start()
         return True
 
@@ -288,6 +369,8 @@ class DrivingController(QObject):
             back = getattr(self, "_resume_phase", "agent")
             if back in ("alert", "ask_evaluation", "ask_preference"):
                 self._enter(back)  # the question is shown again; the clock stays frozen
+                if back == "alert" and self.slow_alert and state_name(self.loop) == "ALERT":
+                    self.timer.start()  # ... unless the alert slows the scene instead
                 return
         state = state_name(self.loop)
         self._enter("human" if state == "HUMAN" else "agent")

@@ -12,6 +12,9 @@ def step_row(env_step: int, episode: int = 0, controller: str = "agent", cost: f
         "agent_action": [0.1 * (env_step % 5), 0.5], "executed_action": [-0.2, 0.25 + 0.001 * env_step],
         "gate_tendency": 0.01 * (env_step % 100), "gate_q0": 0.5, "gate_q1": 0.25, "cost": cost,
         "reward": 0.75, "success": False, "route_completion": 0.001 * env_step, "done": False,
+        # Remote-operation effects as the app records them; every third step none (a headless step).
+        **({"latency_ms": 20.0 + env_step % 7, "input_age_ms": 31.25 + env_step, "speedup": 1.5}
+           if env_step % 3 else {}),
     }
 
 

@@ -88,6 +88,17 @@ def test_steps_match_database_column_by_column(filled: StudyStore, tmp_path: Pat
         assert (got["block_index"], got["condition"], got["kind"]) == (str(b["block_index"]), b["condition"], b["kind"])
         assert float(got["onset_s"]) == pytest.approx(r["t_mono"] - b["anchor_mono"], abs=1e-6)
         assert got["t_utc"].endswith("+00:00")
+    # The remote-operation columns: values where the step had them, n/a where none was injected.
+    lat = [(got["latency_ms"], got["input_age_ms"], got["speedup"]) for got in rows]
+    assert ("n/a", "n/a", "n/a") in lat and any(x[0] != "n/a" for x in lat)
+    for got in rows:
+        if got["latency_ms"] != "n/a":
+            e = int(got["env_step"])
+            assert (float(got["latency_ms"]), float(got["input_age_ms"]), float(got["speedup"])) == (
+                20.0 + e % 7, 31.25 + e, 1.5)
+    side = json.loads((out / "sub-P002/ses-1/beh/sub-P002_ses-1_steps.json").read_text())
+    assert side["latency_ms"]["Units"] == side["input_age_ms"]["Units"] == "ms"
+    assert "latency" in side["latency_ms"]["Description"] and "speed-up" in side["speedup"]["Description"]
 
 
 def test_takeovers_feedback_and_phenotype_match_database(filled: StudyStore, tmp_path: Path) -> None:

@@ -46,6 +46,7 @@ def test_loop_events_round_trip(study_store: StudyStore, pilot, attach: bool) ->
         assert r["exec_throttle"] == (pytest.approx(executed[1]) if executed.size > 1 else None)
         assert r["gate_tendency"] == pytest.approx(e.gate_tendency, nan_ok=True)
         assert (r["cost"], bool(r["done"])) == (e.cost, e.done)
+        assert (r["latency_ms"], r["input_age_ms"], r["speedup"]) == (None, None, None)  # headless: none injected
     assert {r["controller"] for r in rows} == {"agent", "human"}
     reqs = [e for e in events if isinstance(e, TakeoverRequested)]
     segs = [e for e in events if isinstance(e, SegmentFinished)]
@@ -71,6 +72,53 @@ def test_step_offset_continues_a_resumed_count(study_store: StudyStore, pilot) -
     first = next(e for e in events if isinstance(e, StepRecord))
     assert study_store.steps(bid)[0]["env_step"] == first.env_step + 500
     assert study_store.takeovers(bid)[0]["requested_step"] >= 500
+
+
+def test_applied_input_fills_the_latency_columns_of_its_step(study_store: StudyStore, pilot) -> None:
+    """As the app does: each tick's AppliedInput leads that tick's events and lands in its step row only."""
+    from app.core.devices.base import InputSample
+    from app.core.devices.config import LatencyConfig
+    from app.core.devices.latency import LatencyInjector
+
+    s = StudySession.new(study_store, pilot, "P001", "0.1.0")
+    bid = study_store.start_block(s.session_id, 1, "condition", "agsa", 100)
+    clock = [100.0]
+    inj = LatencyInjector(LatencyConfig(distribution="uniform", min_ms=10.0, max_ms=90.0, speedup=1.5),
+                          np.random.default_rng(3), clock=lambda: clock[0])
+    env = ChainEnv(length=10, danger=(7,), seed=1)
+    _, loop, _ = build(env, small_config(), policy=FixedPolicy(0.5), gate=ScriptedGate({2, 6, 7, 12}))
+    rec = Recorder(study_store, bid)
+    expected: dict[int, dict] = {}
+    no_step_ticks = 0
+    while loop.stats.episodes_done < 2 or loop.state is not LoopState.AGENT:
+        if loop.state in (LoopState.AGENT, LoopState.HUMAN):
+            clock[0] += 0.025
+            applied = inj.apply(InputSample(clock[0] - 0.004, 0.1, 0.2))
+            ev = loop.step()
+            steps = [e for e in ev if isinstance(e, StepRecord)]
+            if steps:
+                expected[steps[0].env_step] = applied.as_record()
+            else:
+                no_step_ticks += 1  # the alert: the next step must not get this tick's input
+            rec.record_all([applied, *ev])
+        else:
+            rec.record_all(loop.answer_from_participant())
+    # An explicit set_step_input is also used once, then cleared by the step it filled.
+    rec.set_step_input({"latency_ms": 1.0, "input_age_ms": 2.0, "speedup": 3.0})
+    rec.record_all(loop.step())
+    rec.record_all(loop.step() if loop.state in (LoopState.AGENT, LoopState.HUMAN) else [])
+    rec.detach()
+    rows = {r["env_step"]: r for r in study_store.steps(bid)}
+    assert no_step_ticks >= 2 and len(expected) > 10
+    assert any(v["latency_ms"] > 0 for v in expected.values())
+    for step, want in expected.items():
+        got = rows[step]
+        assert (got["latency_ms"], got["input_age_ms"], got["speedup"]) == pytest.approx(
+            (want["latency_ms"], want["input_age_ms"], 1.5)), step
+    extra = sorted(set(rows) - set(expected))
+    assert len(extra) >= 1
+    assert (rows[extra[0]]["latency_ms"], rows[extra[0]]["input_age_ms"], rows[extra[0]]["speedup"]) == (1.0, 2.0, 3.0)
+    assert all(rows[k]["latency_ms"] is None for k in extra[1:])
 
 
 @pytest.mark.slow

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from agsa.errors import UserError
-from app.core.migrations import SCHEMA_VERSION
+from app.core.migrations import MIGRATIONS, SCHEMA_VERSION
 from app.core.questionnaires import AGSA_3ITEM, NASA_TLX, make_answer
 from app.core.session import StudySession
 from app.core.storage import StudyStore
@@ -31,6 +31,35 @@ def test_schema_version_wal_and_reopen(tmp_path: Path) -> None:
     con.close()
     with pytest.raises(UserError, match="newer than this app"):
         StudyStore(path)
+
+
+def test_version_1_database_upgrades_in_place(tmp_path: Path, pilot) -> None:
+    """A study file written before the latency columns existed keeps its rows and gains the columns."""
+    path = tmp_path / "v1.sqlite"
+    con = sqlite3.connect(path)
+    con.executescript(f"BEGIN;\n{MIGRATIONS[0]}\nPRAGMA user_version = 1;\nCOMMIT;")
+    con.executescript(
+        "INSERT INTO participants VALUES ('P001', 1, 'pilot', '[\"agsa\"]', '2026-01-01T00:00:00.000+00:00', 'active');"
+        "INSERT INTO sessions (session_id, participant_id, session_number, protocol_name, protocol_version,"
+        " protocol_sha256, protocol_text, app_version, started_utc, anchor_mono)"
+        " VALUES (1, 'P001', 1, 'pilot', '1', 'x', '', '0.0.1', '2026-01-01T00:00:00.000+00:00', 5.0);"
+        "INSERT INTO blocks (block_id, session_id, block_index, kind, condition, env_steps_budget, started_utc,"
+        " anchor_utc, anchor_mono) VALUES (1, 1, 1, 'condition', 'agsa', 10, '2026-01-01T00:00:00.000+00:00', 0, 5.0);"
+        "INSERT INTO steps (block_id, env_step, episode, t_mono, controller, cost, reward, success, done)"
+        " VALUES (1, 0, 0, 6.0, 'human', 0.0, 0.5, 0, 0);"
+    )
+    con.close()
+    with StudyStore(path) as store:
+        assert store.schema_version == SCHEMA_VERSION == 2
+        (old,) = store.steps(1)
+        assert (old["controller"], old["reward"], old["t_mono"]) == ("human", 0.5, 6.0)
+        assert (old["latency_ms"], old["input_age_ms"], old["speedup"]) == (None, None, None)
+        store.add_step(1, step_row(1))
+        store.flush()
+        assert store.steps(1)[1]["latency_ms"] == 21.0 and store.steps(1)[1]["speedup"] == 1.5
+        assert store.integrity_check() == "ok"
+    with StudyStore(path) as store:  # reopening does not migrate again
+        assert store.schema_version == SCHEMA_VERSION and len(store.steps(1)) == 2
 
 
 def test_not_a_database_is_a_user_error(tmp_path: Path) -> None:
@@ -57,6 +86,9 @@ def test_steps_round_trip_every_field(study_store: StudyStore, pilot) -> None:
         assert g["gate_tendency"] == pytest.approx(r["gate_tendency"])
         assert (g["gate_q0"], g["gate_q1"], g["cost"], g["reward"]) == (0.5, 0.25, r["cost"], 0.75)
         assert g["success"] == 0 and g["done"] == 0 and g["route_completion"] == pytest.approx(r["route_completion"])
+        assert (g["latency_ms"], g["input_age_ms"], g["speedup"]) == tuple(
+            r.get(k) for k in ("latency_ms", "input_age_ms", "speedup"))
+    assert any(g["latency_ms"] is None for g in got) and any(g["latency_ms"] is not None for g in got)
 
 
 def test_steps_are_committed_within_a_second_without_further_calls(tmp_path: Path, pilot) -> None:

@@ -34,6 +34,11 @@ fixed = ["agsa", "pvp"]
 horizon = 300
 control_hz = 40.0
 
+[latency]
+# A small constant delay, so the step rows' latency columns are checked with a known value.
+distribution = "constant"
+mean_ms = 25.0
+
 [environment.train_maps]
 start_seed = 100
 num_scenarios = 3

@@ -60,6 +60,7 @@ def test_simulated_participant_whole_session(qtbot, store, protocol_file, tmp_pa
     assert {(a["condition"], a["item_id"]) for a in answers} == {
         (c, i) for c in ("agsa", "pvp") for i in ("performance", "anxiety", "devotion")}
     assert len(store.steps(blocks[1]["block_id"])) >= 50
+    assert all(r["latency_ms"] is not None and r["speedup"] == 1.0 for r in store.steps(blocks[1]["block_id"]))
     evals = store.query("SELECT * FROM evaluations WHERE block_id IN (?, ?)", (blocks[1]["block_id"],
                                                                           blocks[2]["block_id"]))
     assert len(evals) == 2 and all(e["episodes"] == 1 for e in evals)  # held-out test after each block
@@ -107,6 +108,10 @@ def test_keyboard_only_takeover_pause_quit_and_resume(qtbot, store, protocol_fil
     store.flush()
     human = [r for r in store.steps(sid_block) if r["controller"] == "human"]
     assert len(human) == c.loop.T and human[-1]["exec_throttle"] > 0  # the held W key was applied
+    # Every step row carries what the participant experienced under the injected latency.
+    rows = store.steps(sid_block)
+    assert rows and all(r["speedup"] == 1.0 and r["latency_ms"] in (0.0, 25.0) for r in rows)  # 0: no input due yet
+    assert all(r["latency_ms"] == 25.0 and r["input_age_ms"] >= 25.0 for r in human)
     # Step 3: no answer preselected; Enter alone does nothing.
     qtbot.keyClick(d, Qt.Key_Return)
     assert c.phase == "ask_evaluation"
