@@ -17,6 +17,18 @@ Buffers, with s_t the state at which the gate is asked (Algorithm 1):
 The D_l transition of an agent step is completed one step later, when the gate's
 answer at the next state is known. An episode that ends during a takeover resets the
 environment (§3.3); the learner's trajectory already ended at the takeover.
+
+Slowed alert (protocol ``freeze_during_prompts = false``): while the alert waits for the
+participant, the app may call ``alert_step()``, which moves the car on with the learner's
+deterministic proposal, throttle released (brake kept). Such a step is recorded as a
+StepRecord with controller 'alert' and written to no buffer: the learner's trajectory
+ended at s_t (line 5), the participant is not yet driving (no D_h), and it is not an
+agent decision (no D_g 0-transition). It is part of the gate's 'intervene' option from s_t:
+the D_g 1-transition still starts at s_t and ends at s_{t+j+k}, bootstrapped over j + k
+steps (j alert steps, k driven by the participant); its reward is unchanged (I(s_t) and
+r_psi of the participant's segment). An episode that ends during the alert withdraws the
+takeover: no segment, no D_g entry, no questions (nobody drove); the alert's
+TakeoverRequested stays in the record and is counted.
 """
 
 from __future__ import annotations
@@ -79,7 +91,7 @@ class StepRecord:
     episode: int
     map_seed: int | None
     controller: str
-    """'agent' or 'human'."""
+    """'agent', 'human', or 'alert' (a slowed-alert coasting step, ``alert_step``; in no buffer)."""
     agent_action: np.ndarray
     """The learner's proposal at this state (its executed action when it drives)."""
     executed_action: np.ndarray
@@ -159,6 +171,8 @@ class _Takeover:
     terminated: bool = False
     evaluation: int | None = None
     evaluation_rt: float | None = None
+    alert_steps: int = 0
+    """Coasting steps taken while the alert waited (slowed alert); 0 when the scene froze."""
 
 
 @dataclass
@@ -241,6 +255,31 @@ class InteractionLoop:
             self._agent_step(events)
         else:
             self._human_step(events)
+        return self._emit(events)
+
+    def alert_step(self) -> list[Event]:
+        """One coasting step while the alert waits (slowed alert; state ALERT). See the module doc.
+
+        The car follows the learner's deterministic proposal with the throttle released (a
+        brake it proposes is kept). Nothing enters D_l, D_g or D_h; the step is recorded with
+        controller 'alert'. If the episode ends, the takeover is withdrawn and the state is AGENT.
+        """
+        self._require(LoopState.ALERT)
+        tk, s = self._takeover, self.obs
+        assert tk is not None and s is not None
+        a_pi = np.asarray(self.agents.policy.act(s, explore=False), np.float32)
+        coast = a_pi.copy()
+        if coast.shape[0] > 1:
+            coast[1] = min(float(coast[1]), 0.0)  # [steer, throttle/brake]: release the throttle only
+        res = self.env.step(coast)
+        tk.alert_steps += 1
+        events: list[Event] = []
+        self._record(events, "alert", a_pi, coast, self.last_decision, res)
+        if res.done:
+            self._end_episode(events, res, in_takeover=True)
+            self._takeover = None
+            self.previous_intervene = False
+            self.state = LoopState.AGENT
         return self._emit(events)
 
     def acknowledge_takeover(self) -> list[Event]:
@@ -400,7 +439,8 @@ class InteractionLoop:
                 **_segment_fields(seg.obs_array(), seg.act_array(), self.T),
                 next_obs=tk.end_obs,
                 dones=float(tk.terminated),
-                steps=float(len(seg)),  # bootstrap with gamma**k (see agsa/gating.py)
+                # bootstrap with gamma**(j+k) (see agsa/gating.py); j = 0 unless the alert was slowed
+                steps=float(tk.alert_steps + len(seg)),
             )
         if preference is not None and self._previous_segment is not None:
             prev = self._previous_segment
@@ -409,10 +449,11 @@ class InteractionLoop:
             self.buffers.d_p.append(
                 seg_obs=o, seg_actions=a, seg_mask=m, prev_obs=po, prev_actions=pa, prev_mask=pm, prefs=preference
             )
+        start = tk.start_step + tk.alert_steps  # the participant's first step
         event = SegmentFinished(
             segment=self._segments,
-            start_step=tk.start_step,
-            end_step=tk.start_step + len(seg),
+            start_step=start,
+            end_step=start + len(seg),
             length=len(seg),
             evaluation=tk.evaluation if self.ask_eval else None,
             preference=preference,

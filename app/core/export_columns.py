@@ -36,7 +36,8 @@ _BLOCK_ID = [
     C("kind", "Block kind.", levels={"practice": "practice block (not part of the results)",
                                      "condition": "a condition block"}),
 ]
-_CONTROLLER = {"agent": "the learning agent drove", "human": "the participant drove"}
+_CONTROLLER = {"agent": "the learning agent drove", "human": "the participant drove",
+               "alert": "the car coasted while a slowed alert waited for the participant (trains nothing)"}
 
 COLUMNS: dict[str, list[ColumnSpec]] = {
     "participants": [

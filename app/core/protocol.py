@@ -217,11 +217,19 @@ class BlocksSection(_Model):
     checkpoint_every: Annotated[int, Field(ge=1)] = 2_000
     """Save a checkpoint every this many environment steps; resuming restarts from the last one."""
     freeze_during_prompts: bool = True
-    """Pause the simulation while the alert and the feedback prompts are shown."""
+    """True: the scene freezes while the alert waits for the participant to take over. False: it
+    keeps moving during the alert, slowed to ``alert_slow_rate``, the car coasting (the agent's
+    proposal, throttle released); those steps are recorded with controller 'alert' and train
+    nothing (agsa/loop.py). The feedback prompts after driving freeze the scene either way
+    (nobody drives then: Algorithm 1 takes no step between a segment's end and its answers)."""
+    alert_slow_rate: Annotated[float, Field(gt=0.0, le=1.0)] = 0.25
+    """With freeze_during_prompts = false: the scene's rate during the alert, as a fraction of the control rate."""
     evaluation_timing: Literal["at-alert", "after-driving"] = "after-driving"
     """Ask 'was this takeover needed?' when the alert appears, or after the participant drove T steps."""
     prompt_timeout_s: Annotated[float, Field(gt=0.0)] | None = None
-    """Optional limit on the feedback prompts; None waits for an answer."""
+    """Seconds after which a prompt still unanswered (the alert, the evaluation, the preference) is
+    reported to the operator: a banner, a log line and a note in the database. The prompt stays
+    until answered; no answer is ever made up. None: no report."""
     break_between_blocks_s: Annotated[float, Field(ge=0.0)] = 0.0
     """Minimum rest between blocks (the app shows a countdown)."""
 

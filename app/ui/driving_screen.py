@@ -155,8 +155,10 @@ class DrivingScreen(QWidget):
                 show = 1
                 self.eval_prompt.start()
             else:
+                slowed = bool(self._block and not self._block.freeze_during_prompts)
                 self._say(f"Take over now: press {k('take_over')}.",
-                          "The scene is frozen until you take control.")
+                          "The car rolls on slowly until you take control." if slowed
+                          else "The scene is frozen until you take control.")
             v.set_state(banner=f"TAKE OVER — press {k('take_over')}", countdown="", veil="")
         elif phase == "human":
             left = info.get("steps_left")

@@ -150,10 +150,21 @@ class MainWindow(QMainWindow):
             dev.poll()  # emits sig_button for new presses
 
     def on_idle_button(self, name: str, _t: float = 0.0) -> None:
-        """A wheel button on a participant screen: the same as its key (Enter, arrows)."""
-        key = self.IDLE_BUTTON_KEYS.get(name)
+        """A wheel button on a participant screen.
+
+        A screen that knows the buttons (``press_button``: text screens, yes/no prompts) gets
+        the name, so e.g. 'no' declines consent; otherwise the button stands for its key
+        (Enter, arrows), which answers questionnaires.
+        """
         widget = self._flow_widget
-        if key is None or widget is None or self.screen_name == "driving" or self.stack.currentWidget() is not widget:
+        if widget is None or self.screen_name == "driving" or self.stack.currentWidget() is not widget:
+            return
+        for target in (widget, widget.focusProxy()):
+            press = getattr(target, "press_button", None)
+            if press is not None and press(name):
+                return
+        key = self.IDLE_BUTTON_KEYS.get(name)
+        if key is None:
             return
         from PySide6.QtCore import QEvent
         from PySide6.QtGui import QKeyEvent
@@ -196,6 +207,8 @@ class MainWindow(QMainWindow):
     def _wire_controller(self, c: DrivingController) -> None:
         c.sig_events.connect(self.dashboard.on_events)
         c.sig_alert.connect(self.sound.play)
+        c.sig_prompt_timeout.connect(self.show_prompt_timeout)
+        c.sig_phase.connect(self._clear_prompt_timeout)
         c.sig_pause.connect(lambda paused, _by, _t: self.dashboard.set_paused(paused))
         if c.training is not None:
             c.training.sig_progress.connect(self.dashboard.on_train_stats)
@@ -217,6 +230,23 @@ class MainWindow(QMainWindow):
         self.operator_banner.setText(f"Operator: background training failed ({first}). Driving continues "
                                      "without learning; see the dashboard and the log.")
         self.operator_banner.setVisible(True)
+
+    def show_prompt_timeout(self, phase: str, seconds: float) -> None:
+        """The protocol's prompt_timeout_s passed without an answer: tell the operator, answer nothing."""
+        what = {"alert": "has not taken over", "ask_evaluation": "has not answered the evaluation question",
+                "ask_preference": "has not answered the comparison question"}.get(phase, "has not answered")
+        self._prompt_banner = (f"Operator: the participant {what} for {seconds:g} s. The prompt stays until "
+                               "answered; please check on them.")
+        self.operator_banner.setText(self._prompt_banner)
+        self.operator_banner.setVisible(True)
+
+    def _clear_prompt_timeout(self, phase: str, _info: dict) -> None:
+        """Hide the timeout banner once the prompt is answered (other banners stay)."""
+        if phase in DrivingController.PROMPT_PHASES or phase == "paused":
+            return
+        if getattr(self, "_prompt_banner", None) and self.operator_banner.text() == self._prompt_banner:
+            self.operator_banner.setVisible(False)
+            self._prompt_banner = None
 
     def _on_flow_finished(self, status: str) -> None:
         log.info("session finished: %s", status)

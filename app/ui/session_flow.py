@@ -108,7 +108,7 @@ class SessionFlow(QObject):
     def show_consent(self) -> None:
         text = self.backend.consent_text or "(The protocol's consent text is missing.)"
         screen = TextScreen("Consent", text, [
-            Action("I do not agree", "decline", "D",
+            Action("I do not agree", "decline", "D", button="no",
                    confirm="You chose not to take part; the session will end and nothing else is recorded."),
             Action("I agree", "agree", "A", primary=True),
         ], subtitle="Please read the text below. Ask the experimenter if anything is unclear.")
@@ -141,8 +141,10 @@ class SessionFlow(QObject):
         screen = QWidget()
         lay = QVBoxLayout(screen)
         lay.setContentsMargins(80, 80, 80, 80)
-        prompt = ChoicePrompt(f"Do you agree to: {name}?", [Choice("Yes", True, "Y"), Choice("No", False, "N")],
-                              hint="This choice is optional for taking part. Press Y or N, then Enter.")
+        prompt = ChoicePrompt(f"Do you agree to: {name}?",
+                              [Choice("Yes", True, "Y", "yes"), Choice("No", False, "N", "no")],
+                              hint="This choice is optional for taking part. Press Y or N (or the wheel's "
+                                   "Yes / No button), then Enter (Confirm).")
         lay.addWidget(prompt)
         screen.setFocusProxy(prompt)
         prompt.sig_answered.connect(
@@ -167,7 +169,9 @@ class SessionFlow(QObject):
             body += (f"In this round **you decide** when to take over: hold **{kb('take_over')}** or just "
                      "steer. Let go to hand control back to the agent.\n\n")
         else:
-            body += (f"The agent drives. When it asks for help, the scene freezes with a red banner and a sound: "
+            slowed = not self.backend.protocol.model.blocks.freeze_during_prompts
+            scene = "slows down and the car rolls on" if slowed else "freezes"
+            body += (f"The agent drives. When it asks for help, the scene {scene} with a red banner and a sound: "
                      f"press **{kb('take_over')}** and drive for a moment (the steps left are counted down on the "
                      f"road). Then answer two short questions "
                      f"with the keys shown on screen and confirm with **{kb('confirm')}**.\n\n")
@@ -250,6 +254,7 @@ class SessionFlow(QObject):
             label=block_label(self.backend.session, plan), env_steps=plan.env_steps,
             control_hz=float(self.overrides.get("control_hz") or env_s.control_hz * env_s.speedup),
             human_gated=rt.human_gated, freeze_during_prompts=blk.freeze_during_prompts,
+            alert_slow_rate=blk.alert_slow_rate, prompt_timeout_s=blk.prompt_timeout_s,
             evaluation_at_alert=blk.evaluation_timing == "at-alert", practice=plan.kind == "practice",
         )
         worker = None
@@ -270,6 +275,7 @@ class SessionFlow(QObject):
         c.sig_pause.connect(self._on_pause)
         c.sig_block_finished.connect(self._on_block_finished)
         c.sig_error.connect(self._on_train_error)
+        c.sig_prompt_timeout.connect(self._on_prompt_timeout)
         self.sig_controller.emit(c)
         self.sig_screen.emit("driving", c)
         if self.training is not None:
@@ -295,6 +301,16 @@ class SessionFlow(QObject):
         log.error("training error shown to the operator: %s", message.splitlines()[0] if message else "")
         self.backend.add_note(f"training error: {message.splitlines()[0] if message else ''}")
         self.sig_training_error.emit(message)
+
+    def _on_prompt_timeout(self, phase: str, seconds: float) -> None:
+        """The protocol's prompt_timeout_s passed: a note for the record (the window shows a banner)."""
+        c = self.controller
+        step = c.block_steps_done() if c is not None else None
+        b = self.backend
+        b.store.add_note(f"prompt '{phase}' unanswered after {seconds:g} s (env step {step}); "
+                         "the prompt stays until the participant answers",
+                         session_id=b.session_id, participant_id=b.participant_id, author="app",
+                         kind="prompt_timeout")
 
     def _on_events(self, _events: list) -> None:
         """Checkpoint every ``checkpoint_every`` env steps, at an episode boundary (resume point)."""

@@ -3,7 +3,9 @@
 The body is Markdown (the protocol's consent and instruction texts). Page Up/Down and the
 arrow keys scroll; each action has a letter key, and Enter triggers the primary action.
 An action marked ``confirm`` must be pressed twice (the first press asks "are you sure?"),
-so a participant cannot decline consent with a stray key.
+so a participant cannot decline consent with a stray key. Wheel buttons work too
+(``press_button``): confirm is Enter, an action's own ``button`` triggers it (e.g. 'no'
+declines consent, twice), hand_back / same scroll up / down.
 """
 
 from __future__ import annotations
@@ -23,6 +25,8 @@ class Action:
     primary: bool = False
     confirm: str | None = None
     """If set, the first press shows this text and a second press is needed."""
+    button: str | None = None
+    """A device button (app.core.devices.base.Button name) that triggers this action, e.g. 'no'."""
 
 
 class TextScreen(QWidget):
@@ -114,11 +118,29 @@ class TextScreen(QWidget):
         action = next(a for a in self.actions_ if a.value == value)
         if action.confirm and self._armed != value:
             self._armed = value
-            self.notice.setText(f"{action.confirm}  Press [{action.key}] again to confirm.")
+            again = f"[{action.key}]" + (f" (or the {action.button.upper()} button)" if action.button else "")
+            self.notice.setText(f"{action.confirm}  Press {again} again to confirm.")
             self.notice.setVisible(True)
             return
         self._done = True
         self.sig_chosen.emit(value)
+
+    def press_button(self, name: str) -> bool:
+        """A wheel / gamepad button; returns True when it was used."""
+        bar = self.body.verticalScrollBar()
+        if name in ("hand_back", "same"):
+            bar.setValue(bar.value() + (-1 if name == "hand_back" else 1) * bar.singleStep() * 3)
+            return True
+        action = next((a for a in self.actions_ if a.button == name), None)
+        if action is None and name == "confirm":
+            action = next((a for a in self.actions_ if a.primary), None)
+        if action is None:
+            return False
+        if self._armed and self._armed != action.value:
+            self._armed = None  # another action disarms a pending "are you sure"
+            self.notice.setVisible(False)
+        self.trigger(action.value)
+        return True
 
     def keyPressEvent(self, event: QKeyEvent) -> None:  # noqa: N802 (Qt API)
         key, text = event.key(), event.text().upper()
