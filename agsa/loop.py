@@ -378,7 +378,9 @@ class InteractionLoop:
         self.stats.agent_steps += 1
         self._record(events, "agent", a_pi, a_pi, decision, res)
         if res.done:
-            self._flush_learner(r_pi=0.0, done=None)
+            # Option (not in the paper): a failure ends the learner's trajectory like a takeover would.
+            failed = bool(res.terminated) and not bool(res.success)
+            self._flush_learner(r_pi=-1.0 if failed and self.cfg.failure_as_takeover else 0.0, done=None)
             self._end_episode(events, res, in_takeover=False)
 
     def _human_step(self, events: list[Event]) -> None:

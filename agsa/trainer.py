@@ -18,6 +18,7 @@ import torch
 from agsa.buffers import Buffers, LearnerBatch
 from agsa.conditions import Condition
 from agsa.config import AGSAConfig
+from agsa.errors import ConfigError
 from agsa.loop import Agents
 from agsa.reward_model import RewardModel
 
@@ -127,6 +128,8 @@ class Trainer:
                         rows_l.append(st)
                 elif len(self.buffers.d_l) >= self.cfg.learner.learning_starts:
                     rows_l.append(self._update_learner())
+                if self.cfg.learner_bc_weight > 0.0 and len(self.buffers.d_h) >= self.cfg.learner.batch_size:
+                    rows_l.append(self._bc_update())
                 self.updates += 1
         return TrainStats(n_updates, _mean_stats(rows_l), _mean_stats(rows_g), _mean_stats(rows_r))
 
@@ -135,6 +138,14 @@ class Trainer:
         rewards = self.reward_source.rewards(batch, self.reward_model)
         t = torch.as_tensor
         return self.learner.update(t(batch.obs), t(batch.actions), rewards, t(batch.next_obs), t(batch.dones))
+
+    def _bc_update(self) -> dict[str, float]:
+        """Option (not in the paper): one behaviour-cloning actor step on a D_h minibatch."""
+        if not hasattr(self.learner, "bc_update"):
+            raise ConfigError(f"learner_bc_weight: learner '{self.cfg.learner.algo}' has no behaviour-cloning step")
+        batch = self.buffers.d_h.sample(self.rng, self.cfg.learner.batch_size)
+        t = torch.as_tensor
+        return self.learner.bc_update(t(batch.obs), t(batch.human_actions), self.cfg.learner_bc_weight)
 
     # -- checkpoints --------------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:

@@ -99,6 +99,15 @@ class TD3:
             stats["actor_loss"] = float(actor_loss.item())
         return stats
 
+    def bc_update(self, obs: torch.Tensor, target_actions: torch.Tensor, weight: float) -> dict[str, float]:
+        """Option (not in the paper, ``AGSAConfig.learner_bc_weight``): one actor step towards
+        the participant's actions, weight * MSE(pi(s_h), a_h); the critics are untouched."""
+        bc_loss = F.mse_loss(self.actor(obs), target_actions)
+        self.actor_optimizer.zero_grad()
+        (weight * bc_loss).backward()
+        self.actor_optimizer.step()
+        return {"bc_loss": float(bc_loss.item())}
+
     def publish(self) -> dict[str, Any]:
         return {"actor": clone_state(self.actor)}
 
