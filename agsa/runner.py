@@ -99,11 +99,20 @@ def human_involvement(stats: Any, human_gated: bool) -> int:
     return int(stats.env_steps if human_gated else stats.human_steps)
 
 
-def run_simulation(spec: SimulationSpec, on_event: Callable[[Event], None] | None = None) -> dict[str, Any]:
-    """Run the study; returns the metrics that were written to ``spec.out_dir/metrics.json``."""
-    import torch
+def run_simulation(
+    spec: SimulationSpec,
+    on_event: Callable[[Event], None] | None = None,
+    *,
+    env: Any = None,
+    participant_factory: Callable[[int], Any] | None = None,
+) -> dict[str, Any]:
+    """Run the study; returns the metrics that were written to ``spec.out_dir/metrics.json``.
 
-    from agsa.sim.env import DrivingEnv
+    ``env`` (a DrivingEnv-like object with ``use_split``, ``cfg.test_maps`` and ``close``) and
+    ``participant_factory(seed)`` replace MetaDrive and ``spec.participant``'s profile; the
+    fast tests use them to run this schedule on the toy chain world.
+    """
+    import torch
 
     torch.set_num_threads(1)
     out = Path(spec.out_dir)
@@ -112,8 +121,17 @@ def run_simulation(spec: SimulationSpec, on_event: Callable[[Event], None] | Non
     cfg = condition.config(spec.cfg)
     t_start = time.perf_counter()
 
-    env = DrivingEnv(spec.env_cfg, split="train", seed=spec.seed)
-    participant = make_participant(spec.participant, seed=spec.seed)
+    if env is None:
+        from agsa.sim.env import DrivingEnv
+
+        env = DrivingEnv(spec.env_cfg, split="train", seed=spec.seed)
+
+    def new_participant(seed: int) -> Any:
+        if participant_factory is not None:
+            return participant_factory(seed)
+        return make_participant(spec.participant, seed=seed)
+
+    participant = new_participant(spec.seed)
     trainer = Trainer(env.obs_dim, env.act_dim, cfg, condition, spec.seed)
     agents = trainer.make_agents(spec.seed)
     loop = InteractionLoop(env, agents, trainer.buffers, cfg, participant, condition)
@@ -134,7 +152,14 @@ def run_simulation(spec: SimulationSpec, on_event: Callable[[Event], None] | Non
         return summary
 
     def curve_row(summary: EvalSummary) -> dict[str, Any]:
+        """Append the evaluation at the current env step; one row per env step.
+
+        A run resumed from a checkpoint at (or past) its budget - a finished benchmark cell
+        rerun - already has a row at this step; the new evaluation supersedes it.
+        """
         s = loop.stats
+        if curve and curve[-1]["env_step"] == s.env_steps:
+            curve.pop()
         row = {
             "env_step": s.env_steps,
             "wall_seconds": round(time.perf_counter() - t_start, 2),
@@ -211,7 +236,9 @@ def run_simulation(spec: SimulationSpec, on_event: Callable[[Event], None] | Non
             if bar is not None:
                 bar.update(n_steps)
         if loop.at_episode_boundary:
-            if next_eval is not None and loop.stats.env_steps >= next_eval:
+            # Not at the budget's last boundary: the final evaluation below is that step's row
+            # (evaluating here too wrote two rows for one env step).
+            if next_eval is not None and next_eval <= loop.stats.env_steps < spec.env_steps:
                 clock.train += time.perf_counter() - t_train
                 row = curve_row(evaluate(run.eval_episodes))
                 last_eval = f"succ {row['test_success_rate']:.2f} ret {row['test_episodic_return']:.0f}"
@@ -234,7 +261,7 @@ def run_simulation(spec: SimulationSpec, on_event: Callable[[Event], None] | Non
     final = evaluate(run.final_eval_episodes)
     curve_row(final)
     t0 = time.perf_counter()
-    alone = evaluate_participant(env, make_participant(spec.participant, seed=spec.seed), run.participant_episodes)
+    alone = evaluate_participant(env, new_participant(spec.seed), run.participant_episodes)
     clock.evaluation += time.perf_counter() - t0
     env.close()
 

@@ -1,0 +1,59 @@
+"""The headless runner's learning curve on the chain world: one row per evaluation, no duplicates."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+from types import SimpleNamespace
+
+from agsa.config import RunConfig
+from agsa.runner import SimulationSpec, run_simulation
+from tests.agsa.helpers import small_config
+from tests.agsa.toy import ChainEnv, ChainParticipant
+
+LENGTH = 10
+"""Cells of the chain: with no danger cell every episode lasts exactly LENGTH - 1 env steps."""
+
+
+class EvalChainEnv(ChainEnv):
+    """The chain world with the bits of DrivingEnv the runner's evaluation uses."""
+
+    cfg = SimpleNamespace(test_maps=SimpleNamespace(start_seed=1000, num_scenarios=2))
+
+    def __init__(self) -> None:
+        super().__init__(length=LENGTH, danger=(), seed=0)
+        self.split = "train"
+
+    def use_split(self, split: str) -> None:
+        self.split = split
+
+    def close(self) -> None:
+        pass
+
+
+def _run(out: Path, env_steps: int, resume: Path | None = None) -> list[dict[str, str]]:
+    env = EvalChainEnv()
+    run = RunConfig(eval_every=10, eval_episodes=2, final_eval_episodes=3, participant_episodes=1)
+    spec = SimulationSpec(condition="agsa", participant="toy", env_steps=env_steps, seed=0, out_dir=out,
+                          cfg=small_config(), run=run, progress=False, resume=resume)
+    m = run_simulation(spec, env=env, participant_factory=lambda seed: ChainParticipant(env, seed=seed))
+    assert m["env_steps"] == env_steps
+    return list(csv.DictReader((out / "learning_curve.csv").open()))
+
+
+def test_budget_ending_at_an_episode_boundary_gives_one_final_row(tmp_path: Path) -> None:
+    # Episodes end at 9, 18, 27: the evaluation due since step 20 falls on the budget's last
+    # boundary (27), where the final evaluation runs too. It must be written once, as the final one.
+    rows = _run(tmp_path / "run", 3 * (LENGTH - 1))
+    steps = [int(r["env_step"]) for r in rows]
+    assert steps == [18, 27], steps
+    assert [int(r["test_episodes"]) for r in rows] == [2, 3]  # periodic, then final (final_eval_episodes)
+
+
+def test_resuming_a_finished_run_does_not_repeat_its_final_row(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    first = _run(out, 3 * (LENGTH - 1))
+    again = _run(out, 3 * (LENGTH - 1), resume=out / "checkpoint.pt")  # e.g. a benchmark cell rerun
+    steps = [int(r["env_step"]) for r in again]
+    assert steps == [int(r["env_step"]) for r in first] == [18, 27], steps
+    assert len({r["env_step"] for r in again}) == len(again)
