@@ -150,6 +150,8 @@ def run(args: argparse.Namespace) -> int:
         shot("takeover-3-evaluation")
         key(Qt.Key_Y, d)
         shot("takeover-3-evaluation-selected")
+        w.show_prompt_timeout("ask_evaluation", 30.0)  # what prompt_timeout_s shows the operator
+        shot("takeover-3-prompt-timeout-banner")
         key(Qt.Key_Return, d)
         shot("takeover-handback-countdown")
         _wait(app, lambda: c.phase == "alert", 20)
