@@ -12,6 +12,9 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 import torch
 
+from agsa.config import LearnerConfig
+from agsa.nets import clone_state
+
 
 @runtime_checkable
 class ActingPolicy(Protocol):
@@ -50,3 +53,33 @@ class Learner(Protocol):
     def state_dict(self) -> dict[str, Any]: ...
 
     def load_state_dict(self, state: dict[str, Any]) -> None: ...
+
+
+class ActorCopyPolicy:
+    """Shared acting-side plumbing: the loop's own actor copy and its seeded RNG.
+
+    Subclasses set ``self.actor`` and implement ``act``; weights arrive as copies from the trainer.
+    """
+
+    actor: torch.nn.Module
+
+    def __init__(self, actor: torch.nn.Module, act_dim: int, rng: np.random.Generator) -> None:
+        self.actor = actor
+        self.actor.eval()
+        self.rng = rng
+        self.act_dim = act_dim
+
+    def load_weights(self, weights: dict[str, Any]) -> None:
+        self.actor.load_state_dict(weights["actor"])
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"rng": self.rng.bit_generator.state, "actor": clone_state(self.actor)}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.rng.bit_generator.state = state["rng"]
+        self.actor.load_state_dict(state["actor"])
+
+
+def adamw(module: torch.nn.Module, cfg: LearnerConfig) -> torch.optim.AdamW:
+    """Table 7's optimiser: lr and decoupled weight decay from the learner config."""
+    return torch.optim.AdamW(module.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)

@@ -14,17 +14,15 @@ import torch
 import torch.nn.functional as F
 
 from agsa.config import LearnerConfig
+from agsa.learners.base import ActorCopyPolicy, adamw
 from agsa.nets import GaussianActor, TwinCritic, clone_state, soft_update
 
 
-class SACPolicy:
+class SACPolicy(ActorCopyPolicy):
     """Acting side: squashed Gaussian sample (explore) or its mean (evaluation)."""
 
     def __init__(self, obs_dim: int, act_dim: int, cfg: LearnerConfig, rng: np.random.Generator) -> None:
-        self.actor = GaussianActor(obs_dim, act_dim, cfg.hidden)
-        self.actor.eval()
-        self.rng = rng
-        self.act_dim = act_dim
+        super().__init__(GaussianActor(obs_dim, act_dim, cfg.hidden), act_dim, rng)
 
     @torch.no_grad()
     def act(self, obs: np.ndarray, explore: bool = True) -> np.ndarray:
@@ -32,16 +30,6 @@ class SACPolicy:
         mu, std = mean[0].numpy(), log_std[0].exp().numpy()
         x = mu + std * self.rng.standard_normal(self.act_dim) if explore else mu
         return np.tanh(x).astype(np.float32)
-
-    def load_weights(self, weights: dict[str, Any]) -> None:
-        self.actor.load_state_dict(weights["actor"])
-
-    def state_dict(self) -> dict[str, Any]:
-        return {"rng": self.rng.bit_generator.state, "actor": clone_state(self.actor)}
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.rng.bit_generator.state = state["rng"]
-        self.actor.load_state_dict(state["actor"])
 
 
 class SAC:
@@ -53,10 +41,8 @@ class SAC:
         self.actor = GaussianActor(obs_dim, act_dim, cfg.hidden)
         self.qf = TwinCritic(obs_dim, act_dim, cfg.hidden)
         self.qf_target = copy.deepcopy(self.qf)
-        self.q_optimizer = torch.optim.AdamW(self.qf.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-        self.actor_optimizer = torch.optim.AdamW(
-            self.actor.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay
-        )
+        self.q_optimizer = adamw(self.qf, cfg)
+        self.actor_optimizer = adamw(self.actor, cfg)
         self.autotune = cfg.sac_alpha is None
         self.target_entropy = -float(act_dim)
         self.log_alpha = torch.zeros(1, requires_grad=True)

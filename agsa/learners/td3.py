@@ -14,18 +14,16 @@ import torch
 import torch.nn.functional as F
 
 from agsa.config import LearnerConfig
+from agsa.learners.base import ActorCopyPolicy, adamw
 from agsa.nets import DeterministicActor, TwinCritic, clone_state, soft_update
 
 
-class TD3Policy:
+class TD3Policy(ActorCopyPolicy):
     """Acting side: deterministic actor + Gaussian exploration noise from a passed-in RNG."""
 
     def __init__(self, obs_dim: int, act_dim: int, cfg: LearnerConfig, rng: np.random.Generator) -> None:
         self.cfg = cfg
-        self.actor = DeterministicActor(obs_dim, act_dim, cfg.hidden)
-        self.actor.eval()
-        self.rng = rng
-        self.act_dim = act_dim
+        super().__init__(DeterministicActor(obs_dim, act_dim, cfg.hidden), act_dim, rng)
 
     @torch.no_grad()
     def act(self, obs: np.ndarray, explore: bool = True) -> np.ndarray:
@@ -33,16 +31,6 @@ class TD3Policy:
         if explore:
             a = a + self.rng.normal(0.0, self.cfg.exploration_noise, size=self.act_dim)
         return np.clip(a, -1.0, 1.0).astype(np.float32)
-
-    def load_weights(self, weights: dict[str, Any]) -> None:
-        self.actor.load_state_dict(weights["actor"])
-
-    def state_dict(self) -> dict[str, Any]:
-        return {"rng": self.rng.bit_generator.state, "actor": clone_state(self.actor)}
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.rng.bit_generator.state = state["rng"]
-        self.actor.load_state_dict(state["actor"])
 
 
 class TD3:
@@ -55,10 +43,8 @@ class TD3:
         self.qf = TwinCritic(obs_dim, act_dim, cfg.hidden)
         self.target_actor = copy.deepcopy(self.actor)
         self.qf_target = copy.deepcopy(self.qf)
-        self.q_optimizer = torch.optim.AdamW(self.qf.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-        self.actor_optimizer = torch.optim.AdamW(
-            self.actor.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay
-        )
+        self.q_optimizer = adamw(self.qf, cfg)
+        self.actor_optimizer = adamw(self.actor, cfg)
         self.n_updates = 0
 
     def update(
