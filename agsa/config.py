@@ -189,7 +189,7 @@ class AGSAConfig:
     (terminated, not success; a timeout is not a failure), as on one before a takeover; False = paper (0)."""
     learner_bc_weight: float = 0.0
     """Option (not in the paper): weight of an extra actor step imitating the participant's actions in D_h
-    (TD3/SAC actor, behaviour cloning beside the r_pi objective); 0 = off (paper: no learning from D_h)."""
+    (TD3 learner, behaviour cloning beside the r_pi objective); 0 = off (paper: no learning from D_h)."""
     gate: Literal["value", "ensemble", "failure-prediction"] = "value"
     """Gating strategy: AGSA's value gate or a baseline gate."""
     ensemble_threshold: float = 0.01
