@@ -35,7 +35,9 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
-def build_parser() -> tuple[argparse.ArgumentParser, dict[str, object]]:
+def build_parser(selected: str | None) -> tuple[argparse.ArgumentParser, dict[str, object]]:
+    """All subcommands are listed, but only the `selected` one's module is imported: the
+    modules pull in torch, MetaDrive and Qt, which `main.py export` should not wait for."""
     parser = argparse.ArgumentParser(prog="main.py", description=__doc__.split("\n\n")[0])
     parser.add_argument("--offscreen", action="store_true", help="run Qt/SDL without a screen")
     parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
@@ -43,6 +45,8 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, object]]:
     modules: dict[str, object] = {}
     for name, (modname, help_text) in COMMANDS.items():
         p = sub.add_parser(name, help=help_text)
+        if name != selected:
+            continue
         try:
             mod = importlib.import_module(modname)
         except ModuleNotFoundError as exc:
@@ -67,7 +71,8 @@ def main(argv: list[str] | None = None) -> int:
         argv = ["app", *argv]
     flags = [a for a in argv if a in ("--offscreen", "-v", "--verbose")]
     rest = [a for a in argv if a not in flags]
-    parser, modules = build_parser()
+    selected = next((a for a in rest if a in known), None)
+    parser, modules = build_parser(selected)
     args = parser.parse_args(flags + rest)
     logging.basicConfig(
         level=logging.DEBUG if args.verbose else logging.INFO,

@@ -38,7 +38,7 @@ import torch.nn.functional as F
 
 from agsa.buffers import GateBatch, RingBuffer
 from agsa.config import AGSAConfig, GateConfig
-from agsa.nets import DiscreteQ, clone_state, soft_update
+from agsa.nets import DiscreteQ, adamw, clone_state, soft_update
 from agsa.reward_model import RewardModel
 
 BUDGET_MIN_HISTORY = 20
@@ -162,7 +162,7 @@ class ValueGateLearner:
         g = cfg.gating
         self.q = DiscreteQ(obs_dim, g.hidden, g.q_init_bias)
         self.q_target = copy.deepcopy(self.q)
-        self.optimizer = torch.optim.AdamW(self.q.parameters(), lr=g.lr, weight_decay=g.weight_decay)
+        self.optimizer = adamw(self.q, g.lr, g.weight_decay)
 
     def gate_rewards(self, batch: GateBatch, reward_model: RewardModel) -> torch.Tensor:
         """r_g for each transition, rebuilt with the current r_psi and the ablation switches."""

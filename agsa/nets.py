@@ -122,3 +122,8 @@ def soft_update(target: nn.Module, source: nn.Module, tau: float) -> None:
 def clone_state(module: nn.Module) -> dict[str, torch.Tensor]:
     """A detached copy of a module's weights, safe to hand to another thread."""
     return {k: v.detach().clone() for k, v in module.state_dict().items()}
+
+
+def adamw(module: nn.Module, lr: float, weight_decay: float) -> torch.optim.AdamW:
+    """Table 7 'Common': Adam with decoupled weight decay (one place for every network here)."""
+    return torch.optim.AdamW(module.parameters(), lr=lr, weight_decay=weight_decay)

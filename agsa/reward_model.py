@@ -18,7 +18,7 @@ import torch.nn.functional as F
 
 from agsa.buffers import PreferenceBatch, RingBuffer
 from agsa.config import RewardModelConfig
-from agsa.nets import RewardNet
+from agsa.nets import RewardNet, adamw
 
 
 @dataclass(frozen=True)
@@ -53,7 +53,7 @@ class RewardModel:
     def __init__(self, obs_dim: int, act_dim: int, cfg: RewardModelConfig) -> None:
         self.cfg = cfg
         self.net = RewardNet(obs_dim, act_dim, cfg.hidden, cfg.output_bound)
-        self.optimizer = torch.optim.AdamW(self.net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+        self.optimizer = adamw(self.net, cfg.lr, cfg.weight_decay)
 
     def update(self, d_p: RingBuffer, rng: np.random.Generator) -> RewardModelStats | None:
         """One gradient step of Eq. 3 on a minibatch of D_p; None while D_p is empty."""

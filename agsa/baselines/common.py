@@ -14,6 +14,9 @@ import torch
 from torch import nn
 
 from agsa import nets
+from agsa.nets import adamw
+
+__all__ = ["adamw"]  # re-exported: the baselines import it from here
 
 
 def mlp(in_dim: int, out_dim: int, hidden: tuple[int, ...], out_act: type[nn.Module] | None = None) -> nn.Sequential:
@@ -22,11 +25,6 @@ def mlp(in_dim: int, out_dim: int, hidden: tuple[int, ...], out_act: type[nn.Mod
     if out_act is not None:
         net.append(out_act())
     return net
-
-
-def adamw(module: nn.Module, lr: float, weight_decay: float) -> torch.optim.Optimizer:
-    """Table 7 'Common': Adam with decoupled weight decay."""
-    return torch.optim.AdamW(module.parameters(), lr=lr, weight_decay=weight_decay)
 
 
 def as_batch(x: np.ndarray) -> torch.Tensor:

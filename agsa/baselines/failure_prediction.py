@@ -20,7 +20,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from agsa.baselines.common import DemoBatch, adamw, all_transitions, as_batch, human_demos, mlp
-from agsa.baselines.imitation import bc_loss
+from agsa.baselines.imitation import PolicyLearner, bc_loss
 from agsa.config import LearnerConfig
 from agsa.gating import GateDecision
 from agsa.nets import clone_state
@@ -127,7 +127,7 @@ class ReconstructionPolicy(nn.Module):
         return self.dynamics_head(torch.cat([self.encoder(obs), act], dim=-1))
 
 
-class ReconstructionImitationLearner:
+class ReconstructionImitationLearner(PolicyLearner):
     """Imitation of participant actions + ``recon_weight`` * next-state reconstruction on all transitions."""
 
     def __init__(self, obs_dim: int, act_dim: int, cfg: LearnerConfig, latent: int, recon_weight: float) -> None:
@@ -160,15 +160,3 @@ class ReconstructionImitationLearner:
             return {}
         return self.update_batch(human_demos(buffers, rng, self.cfg.batch_size), transitions)
 
-    def update(self, *batch: torch.Tensor) -> dict[str, float]:
-        raise TypeError("ReconstructionImitationLearner trains through update_from_buffers")
-
-    def publish(self) -> dict[str, Any]:
-        return {"policy": clone_state(self.policy)}
-
-    def state_dict(self) -> dict[str, Any]:
-        return {"policy": self.policy.state_dict(), "opt": self.opt.state_dict()}
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.policy.load_state_dict(state["policy"])
-        self.opt.load_state_dict(state["opt"])

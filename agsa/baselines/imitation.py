@@ -34,7 +34,28 @@ def bc_loss(policy: nn.Module, batch: DemoBatch) -> torch.Tensor:
     return ((policy(batch.obs) - batch.actions) ** 2).sum(-1).mean()
 
 
-class ImitationLearner:
+class PolicyLearner:
+    """What every imitation learner shares: one ``policy`` net with one optimiser ``opt``,
+    trained through ``update_from_buffers`` (never on D_l), published and checkpointed whole."""
+
+    policy: nn.Module
+    opt: torch.optim.Optimizer
+
+    def update(self, *batch: torch.Tensor) -> dict[str, float]:
+        raise TypeError(f"{type(self).__name__} trains through update_from_buffers, not on D_l")
+
+    def publish(self) -> dict[str, Any]:
+        return {"policy": clone_state(self.policy)}
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"policy": self.policy.state_dict(), "opt": self.opt.state_dict()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.policy.load_state_dict(state["policy"])
+        self.opt.load_state_dict(state["opt"])
+
+
+class ImitationLearner(PolicyLearner):
     """Training side of BC / DAgger: MSE(pi(s), a_h) on the participant's samples."""
 
     def __init__(self, obs_dim: int, act_dim: int, cfg: LearnerConfig, generator: torch.Generator) -> None:
@@ -55,18 +76,6 @@ class ImitationLearner:
         batch = human_demos(buffers, rng, self.cfg.batch_size)
         return {} if batch is None else self.update_batch(batch)
 
-    def update(self, *batch: torch.Tensor) -> dict[str, float]:
-        raise TypeError("ImitationLearner trains on D_h through update_from_buffers, not on D_l")
-
-    def publish(self) -> dict[str, Any]:
-        return {"policy": clone_state(self.policy)}
-
-    def state_dict(self) -> dict[str, Any]:
-        return {"policy": self.policy.state_dict(), "opt": self.opt.state_dict()}
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.policy.load_state_dict(state["policy"])
-        self.opt.load_state_dict(state["opt"])
 
 
 class DeterministicPolicy:

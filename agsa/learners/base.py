@@ -12,7 +12,6 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 import torch
 
-from agsa.config import LearnerConfig
 from agsa.nets import clone_state
 
 
@@ -78,8 +77,3 @@ class ActorCopyPolicy:
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.rng.bit_generator.state = state["rng"]
         self.actor.load_state_dict(state["actor"])
-
-
-def adamw(module: torch.nn.Module, cfg: LearnerConfig) -> torch.optim.AdamW:
-    """Table 7's optimiser: lr and decoupled weight decay from the learner config."""
-    return torch.optim.AdamW(module.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)

@@ -14,8 +14,8 @@ import torch
 import torch.nn.functional as F
 
 from agsa.config import LearnerConfig
-from agsa.learners.base import ActorCopyPolicy, adamw
-from agsa.nets import GaussianActor, TwinCritic, clone_state, soft_update
+from agsa.learners.base import ActorCopyPolicy
+from agsa.nets import GaussianActor, TwinCritic, adamw, clone_state, soft_update
 
 
 class SACPolicy(ActorCopyPolicy):
@@ -41,8 +41,8 @@ class SAC:
         self.actor = GaussianActor(obs_dim, act_dim, cfg.hidden)
         self.qf = TwinCritic(obs_dim, act_dim, cfg.hidden)
         self.qf_target = copy.deepcopy(self.qf)
-        self.q_optimizer = adamw(self.qf, cfg)
-        self.actor_optimizer = adamw(self.actor, cfg)
+        self.q_optimizer = adamw(self.qf, cfg.lr, cfg.weight_decay)
+        self.actor_optimizer = adamw(self.actor, cfg.lr, cfg.weight_decay)
         self.autotune = cfg.sac_alpha is None
         self.target_entropy = -float(act_dim)
         self.log_alpha = torch.zeros(1, requires_grad=True)

@@ -14,8 +14,8 @@ import torch
 import torch.nn.functional as F
 
 from agsa.config import LearnerConfig
-from agsa.learners.base import ActorCopyPolicy, adamw
-from agsa.nets import DeterministicActor, TwinCritic, clone_state, soft_update
+from agsa.learners.base import ActorCopyPolicy
+from agsa.nets import DeterministicActor, TwinCritic, adamw, clone_state, soft_update
 
 
 class TD3Policy(ActorCopyPolicy):
@@ -43,8 +43,8 @@ class TD3:
         self.qf = TwinCritic(obs_dim, act_dim, cfg.hidden)
         self.target_actor = copy.deepcopy(self.actor)
         self.qf_target = copy.deepcopy(self.qf)
-        self.q_optimizer = adamw(self.qf, cfg)
-        self.actor_optimizer = adamw(self.actor, cfg)
+        self.q_optimizer = adamw(self.qf, cfg.lr, cfg.weight_decay)
+        self.actor_optimizer = adamw(self.actor, cfg.lr, cfg.weight_decay)
         self.n_updates = 0
 
     def update(
