@@ -17,6 +17,7 @@ from __future__ import annotations
 import csv
 import json
 import logging
+import os
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -86,6 +87,10 @@ class SimulationSpec:
     """Show a tqdm progress bar on stderr."""
     resume: Path | None = None
     """Continue from this checkpoint (same condition) instead of starting afresh."""
+    participant_alone_cache: Path | None = None
+    """JSON file holding the participant-alone test scores. They depend only on the participant,
+    the seed, the episode count and the env config, so a benchmark grid scores them once per
+    (participant, seed) instead of once per cell; a file made under other settings is ignored."""
 
 
 @dataclass
@@ -261,7 +266,7 @@ def run_simulation(
     final = evaluate(run.final_eval_episodes)
     curve_row(final)
     t0 = time.perf_counter()
-    alone = evaluate_participant(env, new_participant(spec.seed), run.participant_episodes)
+    alone = _participant_alone(spec, run, lambda: evaluate_participant(env, new_participant(spec.seed), run.participant_episodes))
     clock.evaluation += time.perf_counter() - t0
     env.close()
 
@@ -286,7 +291,7 @@ def run_simulation(
             "buffer_sizes": {k: len(b) for k, b in trainer.buffers.named().items()},
         },
         "test": final.as_dict(),
-        "participant_alone": alone.as_dict(),
+        "participant_alone": alone,
         "throughput": {
             "train_wall_seconds": round(clock.train, 2),
             "eval_wall_seconds": round(clock.evaluation, 2),
@@ -307,6 +312,32 @@ def run_simulation(
     log_fh.close()
     log.info("wrote %s", out / "metrics.json")
     return metrics
+
+
+def _participant_alone(spec: SimulationSpec, run: RunConfig, score: Callable[[], EvalSummary]) -> dict[str, Any]:
+    """The participant's test scores, from ``spec.participant_alone_cache`` when it matches."""
+    key = json.loads(json.dumps(_jsonable({
+        "participant": spec.participant,
+        "seed": spec.seed,
+        "episodes": run.participant_episodes,
+        "env_config": asdict(spec.env_cfg),
+    })))
+    path = spec.participant_alone_cache
+    if path is not None and path.exists():
+        try:
+            cached = json.loads(path.read_text())
+        except json.JSONDecodeError:
+            cached = {}
+        if cached.get("key") == key:
+            log.info("participant-alone scores reused from %s", path)
+            return cached["summary"]
+    summary = score().as_dict()
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_text(json.dumps({"key": key, "summary": _jsonable(summary)}, indent=2) + "\n")
+        os.replace(tmp, path)  # atomic: a parallel cell never reads half a file
+    return summary
 
 
 def _progress(spec: SimulationSpec, initial: int) -> Any:

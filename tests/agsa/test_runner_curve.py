@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import json
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -57,3 +58,23 @@ def test_resuming_a_finished_run_does_not_repeat_its_final_row(tmp_path: Path) -
     steps = [int(r["env_step"]) for r in again]
     assert steps == [int(r["env_step"]) for r in first] == [18, 27], steps
     assert len({r["env_step"] for r in again}) == len(again)
+
+
+def test_participant_alone_scores_are_reused_only_under_the_same_settings(tmp_path: Path) -> None:
+    cache = tmp_path / "alone" / "toy__s0.json"
+
+    def run(out: Path, episodes: int) -> dict:
+        env = EvalChainEnv()
+        spec = SimulationSpec(condition="agsa", participant="toy", env_steps=LENGTH - 1, seed=0, out_dir=out,
+                              cfg=small_config(), progress=False, participant_alone_cache=cache,
+                              run=RunConfig(eval_every=100, final_eval_episodes=1, participant_episodes=episodes))
+        return run_simulation(spec, env=env, participant_factory=lambda seed: ChainParticipant(env, seed=seed))
+
+    first = run(tmp_path / "a", 1)
+    stored = json.loads(cache.read_text())
+    assert stored["summary"] == first["participant_alone"]
+    stored["summary"]["episodic_return"] = -12345.0  # a marker the toy world can never score
+    cache.write_text(json.dumps(stored))
+    assert run(tmp_path / "b", 1)["participant_alone"]["episodic_return"] == -12345.0
+    assert run(tmp_path / "c", 2)["participant_alone"]["episodic_return"] != -12345.0  # other settings: rescored
+    assert json.loads(cache.read_text())["key"]["episodes"] == 2

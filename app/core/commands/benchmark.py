@@ -117,7 +117,9 @@ def parse_grid(args: argparse.Namespace) -> list[Cell]:
     from agsa.participants.simulated import load_profiles
 
     conditions = _split(args.conditions, "conditions")
-    known = condition_names()
+    # A protocol's own conditions (e.g. agsa-budget, a method with overrides) are cells too:
+    # `simulate` resolves them against the same protocol.
+    known = [*condition_names(), *(n for n in _protocol_conditions(args.protocol) if n not in condition_names())]
     bad = [c for c in conditions if c not in known]
     if bad:
         raise UserError(f"--conditions: unknown condition(s) {', '.join(bad)}; known: {', '.join(known)}")
@@ -132,7 +134,18 @@ def parse_grid(args: argparse.Namespace) -> list[Cell]:
         raise UserError(f"--seeds must be comma-separated integers, got '{args.seeds}'") from None
     if args.env_steps < 1:
         raise UserError(f"--env-steps must be at least 1, got {args.env_steps}")
-    return [Cell(c, p, s) for c in conditions for p in participants for s in seeds]
+    # Seed-major: an interrupted grid has every condition at the first seed before any second seed.
+    return [Cell(c, p, s) for s in seeds for c in conditions for p in participants]
+
+
+def _protocol_conditions(protocol: str | Path) -> list[str]:
+    """Condition names the protocol defines, or [] if it cannot be read (reported later)."""
+    from app.core.protocol import load_protocol
+
+    try:
+        return list(load_protocol(Path(protocol)).conditions)
+    except (UserError, OSError):
+        return []
 
 
 def _grid_settings(args: argparse.Namespace) -> dict[str, Any]:
@@ -212,6 +225,8 @@ def simulate_command(cell: Cell, settings: dict[str, Any], cell_dir: Path) -> li
         "--env-steps", str(settings["env_steps"]),
         "--out", str(cell_dir),
         "--no-progress",
+        # The participant alone scores the same under every condition: once per participant x seed.
+        "--participant-alone-cache", str(cell_dir.parent.parent / "participant_alone" / f"{cell.participant}__s{cell.seed}.json"),
     ]
     if settings["test_episodes"] is not None:
         cmd += ["--test-episodes", str(settings["test_episodes"])]
@@ -314,7 +329,7 @@ def aggregate(out: Path, cells: list[Cell]) -> list[dict[str, Any]]:
         m = load_metrics(out / "cells" / c.key)
         if m is None:
             continue
-        row = cell_row(m, get_condition(c.condition).human_gated)
+        row = cell_row(m, get_condition(m.get("condition", c.condition)).human_gated)
         groups.setdefault((c.condition, c.participant), []).append(row)
     rows = []
     for (cond, part), runs in groups.items():

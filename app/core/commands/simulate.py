@@ -41,6 +41,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="test episodes of the final evaluation and of the participant alone")
     p.add_argument("--checkpoint-every", type=int, default=None, help="env steps between checkpoints")
     p.add_argument("--resume", type=Path, default=None, help="continue from this checkpoint.pt")
+    p.add_argument(
+        "--participant-alone-cache",
+        type=Path,
+        default=None,
+        help="JSON file to reuse (or store) the participant-alone test scores; main.py benchmark "
+        "shares one per participant and seed across conditions",
+    )
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override an AGSAConfig field, e.g. gating.eval_centred=true (repeatable)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -127,6 +134,7 @@ def run(args: argparse.Namespace) -> int:
         run=run_cfg,
         progress=not args.no_progress,
         resume=args.resume,
+        participant_alone_cache=args.participant_alone_cache,
     )
     db = args.out / "study.sqlite" if args.db is None else (None if str(args.db).lower() == "none" else args.db)
     m = run_recorded(spec, db, args.protocol)

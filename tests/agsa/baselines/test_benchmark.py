@@ -36,14 +36,35 @@ def _metrics(cond: str, seed: int, env_steps: int, human: int, control: int, suc
 
 def test_grid_names_are_checked():
     cells = bench.parse_grid(_args(protocol="x.toml", conditions="pvp,agsa", seeds="0,1", env_steps=10, out="o"))
-    assert [c.key for c in cells] == ["pvp__expert-medium__s0", "pvp__expert-medium__s1",
-                                      "agsa__expert-medium__s0", "agsa__expert-medium__s1"]
+    # Seed-major, so a grid cut short has every condition at the first seed.
+    assert [c.key for c in cells] == ["pvp__expert-medium__s0", "agsa__expert-medium__s0",
+                                      "pvp__expert-medium__s1", "agsa__expert-medium__s1"]
     with pytest.raises(UserError, match="unknown condition"):
         bench.parse_grid(_args(protocol="x.toml", conditions="pvp,nope", env_steps=10, out="o"))
     with pytest.raises(UserError, match="unknown profile"):
         bench.parse_grid(_args(protocol="x.toml", conditions="pvp", participants="alice", env_steps=10, out="o"))
     with pytest.raises(UserError, match="seeds"):
         bench.parse_grid(_args(protocol="x.toml", conditions="pvp", seeds="0,a", env_steps=10, out="o"))
+
+
+def test_protocol_condition_names_are_cells():
+    """A protocol's own condition (agsa-budget: method agsa + overrides) is accepted only with that protocol."""
+    proto = ROOT / "study_protocols" / "benchmark.toml"
+    cells = bench.parse_grid(_args(protocol=proto, conditions="agsa-budget,pvp", seeds="0", env_steps=10, out="o"))
+    assert [c.condition for c in cells] == ["agsa-budget", "pvp"]
+    with pytest.raises(UserError, match="unknown condition"):
+        bench.parse_grid(_args(protocol=ROOT / "study_protocols" / "pilot.toml", conditions="agsa-budget",
+                               env_steps=10, out="o"))
+
+
+def test_cells_share_the_participant_alone_scores(tmp_path):
+    args = _args(protocol="x.toml", conditions="pvp,agsa", seeds="0", env_steps=10, out=tmp_path)
+    settings = bench._grid_settings(args)
+    paths = set()
+    for cell in bench.parse_grid(args):
+        cmd = bench.simulate_command(cell, settings, tmp_path / "cells" / cell.key)
+        paths.add(cmd[cmd.index("--participant-alone-cache") + 1])
+    assert paths == {str(tmp_path / "participant_alone" / "expert-medium__s0.json")}
 
 
 def test_interrupted_cell_resumes_from_its_checkpoint(tmp_path):
