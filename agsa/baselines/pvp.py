@@ -13,21 +13,20 @@ the proxy terms as ``mean(I * mse_loss(...))`` with the MSE already averaged ove
 the per-sample form of the paper's objective, E[I * (Q - B)^2]. Transitions at takeover steps go to
 a separate buffer and each batch draws half from each (``use_balance_sample``), as the reference does:
 here D_l holds the agent's transitions and D_h the takeover steps (with the agent's proposals).
-The actor maximises Q_1(s, pi(s)) every ``policy_delay`` critic steps, as in TD3.
+The actor maximises Q_1(s, pi(s)) every ``policy_delay`` critic steps: that step, the target
+policy smoothing and the checkpoint layout are TD3's own (``PVPLearner`` subclasses it).
 """
 
 from __future__ import annotations
 
-import copy
 from collections.abc import Sequence
 from typing import Any, NamedTuple
 
 import numpy as np
 import torch
 
-from agsa.baselines.common import adamw
 from agsa.config import BaselineConfig, LearnerConfig
-from agsa.nets import DeterministicActor, TwinCritic, clone_state, soft_update
+from agsa.learners.td3 import TD3
 
 
 def pvp_flags(controllers: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
@@ -106,21 +105,15 @@ def human_part(d_h_batch: Any) -> PVPBatch:
     )
 
 
-class PVPLearner:
-    """Training side: TD3 with the PVP critic loss; actor weights published as TD3Policy loads them."""
+class PVPLearner(TD3):
+    """TD3 with the PVP critic loss: TD3's networks, target smoothing and delayed actor step, the
+    critic trained on PVP batches (D_l + D_h) instead of rewards. Acting is TD3Policy's."""
 
     def __init__(
         self, obs_dim: int, act_dim: int, cfg: LearnerConfig, bcfg: BaselineConfig, generator: torch.Generator
     ) -> None:
-        self.cfg, self.bcfg = cfg, bcfg
-        self.generator = generator
-        self.actor = DeterministicActor(obs_dim, act_dim, cfg.hidden)
-        self.critic = TwinCritic(obs_dim, act_dim, cfg.hidden)
-        self.actor_target = copy.deepcopy(self.actor)
-        self.critic_target = copy.deepcopy(self.critic)
-        self.actor_opt = adamw(self.actor, cfg.lr, cfg.weight_decay)
-        self.critic_opt = adamw(self.critic, cfg.lr, cfg.weight_decay)
-        self.n_updates = 0
+        super().__init__(obs_dim, act_dim, cfg, generator)
+        self.bcfg = bcfg
 
     def sample(self, buffers: Any, rng: np.random.Generator) -> PVPBatch | None:
         """Half agent (D_l), half takeover (D_h) samples when both exist (pvp_td3.py's balance sample)."""
@@ -146,50 +139,30 @@ class PVPLearner:
     def update_batch(self, batch: PVPBatch) -> dict[str, float]:
         cfg = self.cfg
         with torch.no_grad():
-            noise = (torch.randn(batch.action_behavior.shape, generator=self.generator) * cfg.target_noise).clamp(
-                -cfg.noise_clip, cfg.noise_clip
-            )
-            next_a = (self.actor_target(batch.next_obs) + noise).clamp(-1.0, 1.0)
-            nq1, nq2 = self.critic_target(batch.next_obs, next_a)
+            nq1, nq2 = self.qf_target(batch.next_obs, self.smoothed_target_action(batch.next_obs))
             y = pvp_td_target(torch.min(nq1, nq2).squeeze(-1), batch.done, cfg.gamma)
-        qb = [q.squeeze(-1) for q in self.critic(batch.obs, batch.action_behavior)]
-        qn = [q.squeeze(-1) for q in self.critic(batch.obs, batch.action_novice)]
+        qb = [q.squeeze(-1) for q in self.qf(batch.obs, batch.action_behavior)]
+        qn = [q.squeeze(-1) for q in self.qf(batch.obs, batch.action_novice)]
         stop_td = batch.stop_td if self.bcfg.pvp_stop_td_at_takeover_start else torch.ones_like(batch.stop_td)
         critic_loss = pvp_critic_loss(qb, qn, y, batch.intervention, stop_td, self.bcfg.pvp_q_bound)
-        self.critic_opt.zero_grad()
+        self.q_optimizer.zero_grad()
         critic_loss.backward()
-        self.critic_opt.step()
+        self.q_optimizer.step()
         stats = {
             "pvp_critic_loss": float(critic_loss.item()),
             "q_behavior": float(qb[0].detach().mean()),
             "q_novice": float(qn[0].detach().mean()),
         }
-        self.n_updates += 1
-        if self.n_updates % cfg.policy_delay == 0:
-            actor_loss = -self.critic(batch.obs, self.actor(batch.obs))[0].mean()
-            self.actor_opt.zero_grad()
-            actor_loss.backward()
-            self.actor_opt.step()
-            soft_update(self.critic_target, self.critic, cfg.tau)
-            soft_update(self.actor_target, self.actor, cfg.tau)
-            stats["actor_loss"] = float(actor_loss.item())
-        return stats
+        return stats | self.delayed_actor_step(batch.obs)
 
-    def publish(self) -> dict[str, Any]:
-        return {"actor": clone_state(self.actor)}
-
-    def state_dict(self) -> dict[str, Any]:
-        return {
-            "actor": self.actor.state_dict(),
-            "critic": self.critic.state_dict(),
-            "actor_target": self.actor_target.state_dict(),
-            "critic_target": self.critic_target.state_dict(),
-            "actor_opt": self.actor_opt.state_dict(),
-            "critic_opt": self.critic_opt.state_dict(),
-            "n_updates": self.n_updates,
-        }
+    # Checkpoints written before PVPLearner shared TD3's layout named the networks differently.
+    _LEGACY_KEYS = {
+        "critic": "qf",
+        "actor_target": "target_actor",
+        "critic_target": "qf_target",
+        "actor_opt": "actor_optimizer",
+        "critic_opt": "q_optimizer",
+    }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        for k in ("actor", "critic", "actor_target", "critic_target", "actor_opt", "critic_opt"):
-            getattr(self, k).load_state_dict(state[k])
-        self.n_updates = int(state["n_updates"])
+        super().load_state_dict({self._LEGACY_KEYS.get(k, k): v for k, v in state.items()})

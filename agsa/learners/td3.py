@@ -39,6 +39,7 @@ class TD3:
     def __init__(self, obs_dim: int, act_dim: int, cfg: LearnerConfig, generator: torch.Generator) -> None:
         self.cfg = cfg
         self.generator = generator
+        self.act_dim = act_dim
         self.actor = DeterministicActor(obs_dim, act_dim, cfg.hidden)
         self.qf = TwinCritic(obs_dim, act_dim, cfg.hidden)
         self.target_actor = copy.deepcopy(self.actor)
@@ -57,10 +58,7 @@ class TD3:
     ) -> dict[str, float]:
         cfg = self.cfg
         with torch.no_grad():
-            noise = torch.randn(actions.shape, generator=self.generator) * cfg.target_noise
-            clipped_noise = noise.clamp(-cfg.noise_clip, cfg.noise_clip)
-            next_state_actions = (self.target_actor(next_obs) + clipped_noise).clamp(-1.0, 1.0)
-            qf1_next_target, qf2_next_target = self.qf_target(next_obs, next_state_actions)
+            qf1_next_target, qf2_next_target = self.qf_target(next_obs, self.smoothed_target_action(next_obs))
             min_qf_next_target = torch.min(qf1_next_target, qf2_next_target).squeeze(1)
             next_q_value = rewards + (1.0 - dones) * cfg.gamma * min_qf_next_target
 
@@ -72,18 +70,30 @@ class TD3:
         qf_loss.backward()
         self.q_optimizer.step()
         stats = {"qf_loss": float(qf_loss.item()), "qf1": float(qf1_a_values.mean().item())}
+        return stats | self.delayed_actor_step(obs)
 
+    @torch.no_grad()
+    def smoothed_target_action(self, next_obs: torch.Tensor) -> torch.Tensor:
+        """Target policy smoothing: pi'(s') + clipped Gaussian noise, clipped to the action box."""
+        cfg = self.cfg
+        shape = (next_obs.shape[0], self.act_dim)
+        noise = torch.randn(shape, generator=self.generator) * cfg.target_noise
+        clipped_noise = noise.clamp(-cfg.noise_clip, cfg.noise_clip)
+        return (self.target_actor(next_obs) + clipped_noise).clamp(-1.0, 1.0)
+
+    def delayed_actor_step(self, obs: torch.Tensor) -> dict[str, float]:
+        """Count one critic step; every ``policy_delay``-th, maximise Q_1(s, pi(s)) and move the targets."""
         self.n_updates += 1
-        if self.n_updates % cfg.policy_delay == 0:
-            q1_pi, _ = self.qf(obs, self.actor(obs))
-            actor_loss = -q1_pi.mean()
-            self.actor_optimizer.zero_grad()
-            actor_loss.backward()
-            self.actor_optimizer.step()
-            soft_update(self.target_actor, self.actor, cfg.tau)
-            soft_update(self.qf_target, self.qf, cfg.tau)
-            stats["actor_loss"] = float(actor_loss.item())
-        return stats
+        if self.n_updates % self.cfg.policy_delay:
+            return {}
+        q1_pi, _ = self.qf(obs, self.actor(obs))
+        actor_loss = -q1_pi.mean()
+        self.actor_optimizer.zero_grad()
+        actor_loss.backward()
+        self.actor_optimizer.step()
+        soft_update(self.target_actor, self.actor, self.cfg.tau)
+        soft_update(self.qf_target, self.qf, self.cfg.tau)
+        return {"actor_loss": float(actor_loss.item())}
 
     def bc_update(self, obs: torch.Tensor, target_actions: torch.Tensor, weight: float) -> dict[str, float]:
         """Option (not in the paper, ``AGSAConfig.learner_bc_weight``): one actor step towards

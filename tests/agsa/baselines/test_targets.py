@@ -73,8 +73,8 @@ def test_pvp_learner_separates_participant_and_agent_actions():
     assert stats["q_behavior"] > stats["q_novice"]
     s = torch.from_numpy(rng.normal(size=(32, 4)).astype(np.float32))
     with torch.no_grad():
-        q_h = learner.critic(s, torch.full((32, 2), 0.5))[0].mean().item()
-        q_n = learner.critic(s, torch.full((32, 2), -0.5))[0].mean().item()
+        q_h = learner.qf(s, torch.full((32, 2), 0.5))[0].mean().item()
+        q_n = learner.qf(s, torch.full((32, 2), -0.5))[0].mean().item()
     assert q_h > 0.5 and q_n < -0.5
     # The actor follows the critic towards the participant's action.
     with torch.no_grad():
@@ -85,3 +85,14 @@ def test_rlif_rewards_minus_one_on_the_transition_before_each_takeover():
     r = rlif_rewards(CONTROLLERS)
     assert r.tolist() == [0, -1, 0, 0, 0, 0, -1, 0, 0, 0]
     assert rlif_rewards(["human", "human", "agent"]).tolist() == [0, 0, 0]
+
+
+def test_pvp_loads_checkpoints_from_before_it_shared_td3s_layout():
+    cfg = LearnerConfig(hidden=(8, 8))
+    trained = PVPLearner(4, 2, cfg, BaselineConfig(), torch.Generator().manual_seed(0))
+    legacy = {{v: k for k, v in PVPLearner._LEGACY_KEYS.items()}.get(k, k): v for k, v in trained.state_dict().items()}
+    assert "critic" in legacy and "qf" not in legacy
+    fresh = PVPLearner(4, 2, cfg, BaselineConfig(), torch.Generator().manual_seed(1))
+    fresh.load_state_dict(legacy)
+    for a, b in zip(fresh.qf_target.state_dict().values(), trained.qf_target.state_dict().values()):
+        assert torch.equal(a, b)
