@@ -13,7 +13,7 @@ from dataclasses import asdict, is_dataclass
 from typing import Any
 
 import pyqtgraph as pg
-from PySide6.QtCore import QTimer, Signal
+from PySide6.QtCore import Qt, QTimer, Signal
 from PySide6.QtWidgets import (
     QGridLayout,
     QHBoxLayout,
@@ -55,6 +55,8 @@ class Dashboard(QWidget):
     def __init__(self, refresh_ms: int = 500, parent=None):
         super().__init__(parent)
         self.setWindowTitle("AGSA Study — operator dashboard")
+        # Brought up on errors and notices while the participant drives: never steal their keyboard.
+        self.setAttribute(Qt.WA_ShowWithoutActivating)
         self.resize(1100, 800)
         pg.setConfigOptions(antialias=True, background=theme.BG, foreground=theme.FG)
         lay = QVBoxLayout(self)
@@ -63,6 +65,11 @@ class Dashboard(QWidget):
         self.banner.setWordWrap(True)
         self.banner.setVisible(False)
         lay.addWidget(self.banner)
+        self.notice = QLabel("")
+        self.notice.setObjectName("notice")
+        self.notice.setWordWrap(True)
+        self.notice.setVisible(False)
+        lay.addWidget(self.notice)
         head = QHBoxLayout()
         self.session_label = QLabel("No session running")
         self.session_label.setObjectName("subtitle")
@@ -172,6 +179,15 @@ class Dashboard(QWidget):
         self.banner.setText(f"Training stopped with an error: {first}  (full traceback in the log)")
         self.banner.setVisible(True)
         self.training_label.setText("Training: FAILED")
+
+    def show_notice(self, text: str) -> None:
+        """An operator notice (e.g. a prompt not answered in time) until ``clear_notice``."""
+        self.notice.setText(text)
+        self.notice.setVisible(True)
+
+    def clear_notice(self) -> None:
+        self.notice.setVisible(False)
+        self.notice.setText("")
 
     def set_training(self, text: str) -> None:
         self.training_label.setText(f"Training: {text}")

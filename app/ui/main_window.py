@@ -1,6 +1,7 @@
 """The study application's window: start screen, the participant's screens, the dashboard.
 
-The window only shows screens and wires signals; the session's sequence is ``SessionFlow``
+The window only shows screens and wires signals; notices meant for the operator go to the
+dashboard, not the participant's screen (``UiSettings.operator_notices_on_participant_screen``); the session's sequence is ``SessionFlow``
 and every record goes through the study core. F11 toggles full screen, Ctrl+D the operator
 dashboard, Ctrl+Q (or closing the window) quits after a confirmation and leaves a running
 session resumable. Closing always stops the training thread before the window goes.
@@ -224,12 +225,9 @@ class MainWindow(QMainWindow):
 
     def show_training_error(self, message: str) -> None:
         self.dashboard.show_error(message)
-        self.dashboard.show()  # the operator must see it even if the dashboard was closed
-        self.dashboard.raise_()
         first = message.strip().splitlines()[0] if message.strip() else "unknown error"
-        self.operator_banner.setText(f"Operator: background training failed ({first}). Driving continues "
-                                     "without learning; see the dashboard and the log.")
-        self.operator_banner.setVisible(True)
+        self._notify_operator(f"Operator: background training failed ({first}). Driving continues "
+                              "without learning; see the dashboard and the log.")
 
     def show_prompt_timeout(self, phase: str, seconds: float) -> None:
         """The protocol's prompt_timeout_s passed without an answer: tell the operator, answer nothing."""
@@ -237,15 +235,27 @@ class MainWindow(QMainWindow):
                 "ask_preference": "has not answered the comparison question"}.get(phase, "has not answered")
         self._prompt_banner = (f"Operator: the participant {what} for {seconds:g} s. The prompt stays until "
                                "answered; please check on them.")
-        self.operator_banner.setText(self._prompt_banner)
-        self.operator_banner.setVisible(True)
+        self._notify_operator(self._prompt_banner)
+
+    def _notify_operator(self, text: str) -> None:
+        """A notice for the operator: on the dashboard (shown if it was closed, without taking the
+        participant's keyboard focus), and above the participant's screen only if the settings say so."""
+        self.dashboard.show_notice(text)
+        self.dashboard.show()
+        self.dashboard.raise_()
+        if self.settings.operator_notices_on_participant_screen:
+            self.operator_banner.setText(text)
+            self.operator_banner.setVisible(True)
 
     def _clear_prompt_timeout(self, phase: str, _info: dict) -> None:
         """Hide the timeout banner once the prompt is answered (other banners stay)."""
         if phase in DrivingController.PROMPT_PHASES or phase == "paused":
             return
-        if getattr(self, "_prompt_banner", None) and self.operator_banner.text() == self._prompt_banner:
-            self.operator_banner.setVisible(False)
+        if getattr(self, "_prompt_banner", None):
+            if self.dashboard.notice.text() == self._prompt_banner:
+                self.dashboard.clear_notice()
+            if self.operator_banner.text() == self._prompt_banner:
+                self.operator_banner.setVisible(False)
             self._prompt_banner = None
 
     def _on_flow_finished(self, status: str) -> None:

@@ -21,3 +21,7 @@ class UiSettings:
     """Top-down frame size rendered per control step (MetaDrive renders ~17 ms at 400 px)."""
     dashboard_refresh_ms: int = 500
     """How often the operator dashboard redraws its plots."""
+    operator_notices_on_participant_screen: bool = False
+    """Also show operator notices (a prompt not answered in time, training failed) above the
+    participant's screen. Off: they appear only on the operator dashboard, which is shown
+    without taking the keyboard focus from the participant's window."""

@@ -49,6 +49,7 @@ QLabel#prompt {{ font-size: {PROMPT_PT}pt; font-weight: bold; }}
 QLabel#hint {{ color: {MUTED}; font-size: {BASE_PT - 2}pt; }}
 QLabel#error {{ color: {ALERT}; font-weight: bold; }}
 QLabel#banner {{ background: {ALERT}; color: white; font-weight: bold; padding: 8px; }}
+QLabel#notice {{ background: {HUMAN}; color: black; font-weight: bold; padding: 8px; }}
 QPushButton {{
     background: #2c313a; border: 2px solid #454c57; border-radius: 8px;
     padding: 10px 22px; min-height: 32px;

@@ -44,23 +44,25 @@ def test_slowed_alert_coasts_then_times_out_to_the_operator(qtbot, store, protoc
     assert c.phase == "alert" and c.loop.state.name == "ALERT"
     assert (len(buf.d_l), len(buf.d_g), len(buf.d_h), len(buf.d_p)) == sizes  # nothing trains on coasting
     # No answer within prompt_timeout_s: the operator is told, the prompt stays, nothing is answered.
-    qtbot.waitUntil(lambda: w.operator_banner.isVisible(), timeout=5_000)
-    assert "has not taken over" in w.operator_banner.text() and c.phase == "alert"
+    notice = w.dashboard.notice
+    qtbot.waitUntil(lambda: notice.isVisible(), timeout=5_000)
+    assert "has not taken over" in notice.text() and c.phase == "alert"
+    assert w.dashboard.isVisible() and not w.operator_banner.isVisible()  # the operator's window only
     sid = w.flow.backend.session_id
     notes = [n for n in store.notes(session_id=sid) if n["kind"] == "prompt_timeout"]
     assert len(notes) == 1 and "'alert'" in notes[0]["text"]
     qtbot.keyClick(d, Qt.Key_Space)  # take over
     assert c.phase == "human" and c.timer.interval() == round(1000 / 40.0)
-    assert not w.operator_banner.isVisible()  # answered: the notice goes away
+    assert not notice.isVisible()  # answered: the notice goes away
     alert_steps = c.loop._takeover.alert_steps
     assert alert_steps >= 5
     qtbot.waitUntil(lambda: c.phase == "ask_evaluation", timeout=10_000)
     assert not c.timer.isActive()  # the feedback prompts freeze the scene either way
-    qtbot.waitUntil(lambda: w.operator_banner.isVisible(), timeout=5_000)  # this prompt is timed too
-    assert "evaluation" in w.operator_banner.text() and c.phase == "ask_evaluation"
+    qtbot.waitUntil(lambda: notice.isVisible(), timeout=5_000)  # this prompt is timed too
+    assert "evaluation" in notice.text() and c.phase == "ask_evaluation"
     qtbot.keyClick(d, Qt.Key_Y)
     qtbot.keyClick(d, Qt.Key_Return)
-    assert c.phase == "handback" and not w.operator_banner.isVisible()
+    assert c.phase == "handback" and not notice.isVisible()
     # D_g's takeover transition spans the alert: gamma is bootstrapped over j + k steps.
     assert len(buf.d_g) == sizes[1] + 1 and buf.d_g.all().steps[-1] == alert_steps + c.loop.T
     assert len(buf.d_h) == sizes[2] + c.loop.T
@@ -92,7 +94,7 @@ def test_freeze_is_the_default_and_no_timeout_without_the_field(qtbot, store, pr
     frozen = c.loop.stats.env_steps
     qtbot.wait(500)
     assert c.loop.stats.env_steps == frozen and not c.timer.isActive()
-    assert not w.operator_banner.isVisible()
+    assert not w.dashboard.notice.isVisible() and not w.operator_banner.isVisible()
     assert [n for n in store.notes(session_id=w.flow.backend.session_id) if n["kind"] == "prompt_timeout"] == []
     w.flow.finish("interrupted")
     w.close()
@@ -136,4 +138,25 @@ def test_wheel_buttons_answer_consent_choices(qtbot, themed, store, protocol_fil
     qtbot.waitUntil(lambda: w.screen_name == "instructions", timeout=2000)
     assert store.consents(w.flow.backend.session_id)[0]["choices"] == {"video recording": False}
     w.flow.finish("interrupted")
+    w.close()
+
+
+@pytest.mark.parametrize("on_participant_screen", [False, True])
+def test_operator_notices_stay_off_the_participants_screen_unless_asked(qtbot, store, protocol_file,
+                                                                         on_participant_screen):
+    from dataclasses import replace
+
+    settings = replace(FAST, operator_notices_on_participant_screen=on_participant_screen)
+    w = MainWindow(store, [protocol_file], settings=settings, seed=1, confirm=lambda _t, _m: True)
+    qtbot.addWidget(w)
+    w.show()
+    assert not w.dashboard.isVisible()
+    w.show_prompt_timeout("ask_preference", 30.0)
+    assert w.dashboard.isVisible() and "comparison question for 30 s" in w.dashboard.notice.text()
+    assert w.dashboard.testAttribute(Qt.WA_ShowWithoutActivating)  # the participant keeps the keyboard
+    assert w.operator_banner.isVisible() is on_participant_screen
+    w._clear_prompt_timeout("ask_preference", {})  # still the same prompt: the notice stays
+    assert w.dashboard.notice.isVisible()
+    w._clear_prompt_timeout("handback", {})
+    assert not w.dashboard.notice.isVisible() and not w.operator_banner.isVisible()
     w.close()

@@ -175,7 +175,8 @@ def test_training_error_reaches_the_operator(qtbot, store, protocol_file, monkey
     qtbot.mouseClick(w.start_screen.start_button, Qt.LeftButton)
     qtbot.waitUntil(lambda: w.dashboard.banner.isVisible(), timeout=60_000)
     assert "injected training failure" in w.dashboard.banner.text()
-    assert w.operator_banner.isVisible() and "training failed" in w.operator_banner.text()
+    assert w.dashboard.notice.isVisible() and "training failed" in w.dashboard.notice.text()
+    assert not w.operator_banner.isVisible()  # not on the participant's screen by default
     assert "FAILED" in w.dashboard.training_label.text()
     notes = store.notes(session_id=w.flow.backend.session_id)
     assert any("injected training failure" in n["text"] for n in notes)
