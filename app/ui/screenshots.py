@@ -151,7 +151,8 @@ def run(args: argparse.Namespace) -> int:
         key(Qt.Key_Y, d)
         shot("takeover-3-evaluation-selected")
         w.show_prompt_timeout("ask_evaluation", 30.0)  # what prompt_timeout_s shows the operator
-        shot("takeover-3-prompt-timeout-banner")
+        w.dashboard.resize(1100, 800)
+        shot("operator-prompt-timeout-notice", w.dashboard)
         key(Qt.Key_Return, d)
         shot("takeover-handback-countdown")
         _wait(app, lambda: c.phase == "alert", 20)
