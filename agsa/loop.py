@@ -115,6 +115,16 @@ class TakeoverRequested:
 
 
 @dataclass(frozen=True)
+class TakeoverWithdrawn:
+    """The episode ended while the (slowed) alert waited: no segment, no questions."""
+
+    takeover: int
+    """Index of the withdrawn takeover (as in its TakeoverRequested)."""
+    alert_steps: int
+    """Steps the car coasted under the alert."""
+
+
+@dataclass(frozen=True)
 class SegmentFinished:
     segment: int
     start_step: int
@@ -143,7 +153,7 @@ class EpisodeEnded:
     takeovers: int
 
 
-Event = EpisodeStarted | StepRecord | TakeoverRequested | SegmentFinished | EpisodeEnded
+Event = EpisodeStarted | StepRecord | TakeoverRequested | TakeoverWithdrawn | SegmentFinished | EpisodeEnded
 
 
 @dataclass
@@ -277,6 +287,7 @@ class InteractionLoop:
         self._record(events, "alert", a_pi, coast, self.last_decision, res)
         if res.done:
             self._end_episode(events, res, in_takeover=True)
+            events.append(TakeoverWithdrawn(self.stats.takeovers - 1, tk.alert_steps))
             self._takeover = None
             self.previous_intervene = False
             self.state = LoopState.AGENT

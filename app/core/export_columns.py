@@ -128,7 +128,8 @@ COLUMNS: dict[str, list[ColumnSpec]] = {
         C("preference_rt_s", "Response time of the preference answer.", "s"),
         C("finished_onset_s", "When the segment's answers were committed, since the block's anchor.", "s"),
         C("status", "Takeover status.", levels={"finished": "segment driven and answered",
-                                                "requested": "alert shown, segment not finished (e.g. crash)"}),
+                                                "withdrawn": "episode ended during a slowed alert, no segment",
+                                                "requested": "alert shown, segment not finished (session killed)"}),
     ],
     "feedback": [
         *_BLOCK_ID,

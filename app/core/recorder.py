@@ -15,6 +15,7 @@ and works with any object carrying the contract's fields:
   batch (the app emits it ahead of the step's events); without one those columns stay NULL
   (the headless runner, which injects no latency). ``set_step_input`` does the same directly;
 * ``TakeoverRequested`` -> a takeover row committed at once (status 'requested');
+* ``TakeoverWithdrawn`` -> that row marked 'withdrawn' (the episode ended during a slowed alert);
 * ``SegmentFinished`` -> that row completed with I, p and response times, committed at once;
 * ``EpisodeEnded`` -> one episode row, committed at once.
 """
@@ -97,6 +98,11 @@ class Recorder:
     def _on_TakeoverRequested(self, ev: Any) -> None:  # noqa: N802
         self._open_takeover = self.store.add_takeover_request(self.block_id, self._step(ev),
                                                               getattr(ev, "tendency", None))
+
+    def _on_TakeoverWithdrawn(self, ev: Any) -> None:  # noqa: N802
+        if self._open_takeover is not None:
+            self.store.withdraw_takeover(self._open_takeover)
+            self._open_takeover = None
 
     def _on_SegmentFinished(self, ev: Any) -> None:  # noqa: N802
         start = self._first(ev, "start_env_step", "start_step", "start")

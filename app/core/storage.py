@@ -414,6 +414,11 @@ class StudyStore:
              _opt_float(preference_rt_s), time.monotonic(), takeover_id),
         )
 
+    def withdraw_takeover(self, takeover_id: int) -> None:
+        """The episode ended before the participant took over (slowed alert): no segment will follow."""
+        self._write("UPDATE takeovers SET status = 'withdrawn', finished_t_mono = ? WHERE takeover_id = ?",
+                    (time.monotonic(), takeover_id))
+
     def takeovers(self, block_id: int) -> list[dict[str, Any]]:
         return self.query("SELECT * FROM takeovers WHERE block_id = ? ORDER BY takeover_id", (block_id,))
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from agsa.loop import EpisodeEnded, LoopState, SegmentFinished, StepRecord
+from agsa.loop import EpisodeEnded, LoopState, SegmentFinished, StepRecord, TakeoverWithdrawn
 from tests.agsa.helpers import ScriptedGate, build, small_config
 from tests.agsa.toy import ChainEnv, FixedPolicy
 
@@ -49,6 +49,7 @@ def test_episode_ending_during_the_alert_withdraws_the_takeover():
     events += loop.alert_step()  # coasting into the danger cell: the episode ends
     ended = [e for e in events if isinstance(e, EpisodeEnded)]
     assert len(ended) == 1 and ended[0].ended_in_takeover and not ended[0].success
+    assert events[-1] == TakeoverWithdrawn(takeover=0, alert_steps=3)  # after EpisodeEnded
     assert loop.state is LoopState.AGENT and loop._takeover is None and loop.needs_reset
     assert _sizes(trainer.buffers) == before  # no segment, no D_g takeover entry
     np.testing.assert_array_equal(trainer.buffers.d_g.all().gate_actions, np.zeros(before[1]))

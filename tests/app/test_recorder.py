@@ -65,6 +65,22 @@ def test_loop_events_round_trip(study_store: StudyStore, pilot, attach: bool) ->
     assert [d["cost"] for d in db_eps] == pytest.approx([e.episodic_cost for e in eps])
 
 
+def test_a_takeover_withdrawn_during_a_slowed_alert_is_marked_so(study_store: StudyStore, pilot) -> None:
+    s = StudySession.new(study_store, pilot, "P001", "0.1.0")
+    bid = study_store.start_block(s.session_id, 1, "condition", "agsa", 100)
+    env = ChainEnv(length=12, danger=(4,), seed=1)
+    _, loop, _ = build(env, small_config(), policy=FixedPolicy(-0.5), gate=ScriptedGate({2}))
+    rec = Recorder(study_store, bid).attach(loop)
+    while loop.state is not LoopState.ALERT:
+        loop.step()
+    while loop.state is LoopState.ALERT:
+        loop.alert_step()  # coasts into the danger cell: the episode ends, the takeover is withdrawn
+    rec.detach()
+    (tk,) = study_store.takeovers(bid)
+    assert (tk["status"], tk["requested_step"], tk["segment_index"]) == ("withdrawn", 2, None)
+    assert tk["finished_t_mono"] is not None
+
+
 def test_step_offset_continues_a_resumed_count(study_store: StudyStore, pilot) -> None:
     s = StudySession.new(study_store, pilot, "P001", "0.1.0")
     bid = study_store.start_block(s.session_id, 1, "condition", "agsa", 100, attempt=2, start_env_step=500)
