@@ -69,8 +69,10 @@ COLUMNS = [
     ("test_cost", "Test episodic safety cost"),
     ("test_success_rate", "Test success rate"),
 ]
-EXTRA = ["participant_control_steps", "participant_alone_success_rate", "participant_alone_return"]
-"""Also in table.csv: the participant's own control steps, and the participant driving alone on the test maps."""
+EXTRA = ["test_route_completion", "participant_control_steps", "participant_alone_success_rate",
+         "participant_alone_return"]
+"""Also in table.csv: test route completion (not in Table 4; it separates methods that all fail), the
+participant's own control steps, and the participant driving alone on the test maps."""
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -307,6 +309,7 @@ def cell_row(m: dict[str, Any], human_gated: bool) -> dict[str, float]:
         "test_return": float(test.get("episodic_return", math.nan)),
         "test_cost": float(test.get("episodic_cost", math.nan)),
         "test_success_rate": float(test.get("success_rate", math.nan)),
+        "test_route_completion": float(test.get("route_completion", math.nan)),
         "participant_alone_success_rate": float(alone.get("success_rate", math.nan)),
         "participant_alone_return": float(alone.get("episodic_return", math.nan)),
     }
@@ -353,21 +356,24 @@ def _steps(x: float) -> str:
 def write_table_md(path: Path, rows: list[dict[str, Any]], settings: dict[str, Any] | None) -> None:
     head = (
         "| Method | Participant | Seeds | Human involvement steps (rate) | Environment steps | Total safety cost "
-        "| Test episodic return | Test episodic safety cost | Test success rate |"
+        "| Test episodic return | Test episodic safety cost | Test success rate | Test route completion* |"
     )
     lines = ["# Comparison benchmark (shape of the paper's Table 4)", ""]
     if settings:
         lines += [f"Protocol `{Path(settings['protocol']).name}`, {settings['env_steps']} environment steps per run; "
                   "mean ± std over seeds (population std).", ""]
-    lines += ["## Measured", "", head, "|" + "---|" * 9]
+    lines += ["## Measured", "", head, "|" + "---|" * 10]
     for r in rows:
         lines.append(
             f"| {r['condition']} | {r['participant']} | {r['seeds']} "
             f"| {_steps(r['human_involvement_steps'])} ({r['attention_rate']:.3f}) "
             f"| {_steps(r['env_steps'])} | {_fmt(r['total_safety_cost'], r['total_safety_cost_std'], 1)} "
             f"| {_fmt(r['test_return'], r['test_return_std'], 2)} | {_fmt(r['test_cost'], r['test_cost_std'], 2)} "
-            f"| {_fmt(r['test_success_rate'], r['test_success_rate_std'], 2)} |"
+            f"| {_fmt(r['test_success_rate'], r['test_success_rate_std'], 2)} "
+            f"| {_fmt(r['test_route_completion'], r['test_route_completion_std'], 2)} |"
         )
+    lines += ["", "*Not in the paper's Table 4: the fraction of the route driven, which separates methods "
+              "whose success rate is the same."]
     lines += _participant_alone(rows) + _claim(rows)
     paper = [c for c in dict.fromkeys(r["condition"] for r in rows) if c in PAPER_TABLE4]
     if paper:

@@ -29,7 +29,7 @@ def _metrics(cond: str, seed: int, env_steps: int, human: int, control: int, suc
     return {
         "condition": cond, "participant": "expert-medium", "seed": seed, "env_steps": env_steps,
         "train": {"human_involvement_steps": human, "human_control_steps": control, "total_safety_cost": 10.0 + seed},
-        "test": {"episodic_return": ret, "episodic_cost": 1.0, "success_rate": succ},
+        "test": {"episodic_return": ret, "episodic_cost": 1.0, "success_rate": succ, "route_completion": succ / 2},
         "participant_alone": {"success_rate": 0.5, "episodic_return": 200.0},
     }
 
@@ -109,6 +109,7 @@ def test_table_is_mean_and_std_over_seeds(tmp_path):
     with (tmp_path / "table.csv").open() as fh:
         got = {r["condition"]: r for r in csv.DictReader(fh)}
     assert float(got["pvp"]["test_return_std"]) == 10.0
+    assert float(got["pvp"]["test_route_completion"]) == 0.25 and "| 0.25 ± 0.25 |" in md
     assert (tmp_path / "learning_curves.png").stat().st_size > 1000
 
 
