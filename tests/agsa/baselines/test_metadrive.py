@@ -49,3 +49,51 @@ def test_every_baseline_runs_in_metadrive_and_writes_metrics(tmp_path):
     for name in ("ensemble-dagger", "failure-prediction"):
         t = results[name]["train"]
         assert t["human_involvement_steps"] == t["human_control_steps"]
+
+
+class _SharedEnv:
+    """One MetaDrive env for many runs: run_simulation closes its env at the end; this one stays open."""
+
+    def __init__(self, env):
+        self._env = env
+
+    def __getattr__(self, name):
+        return getattr(self._env, name)
+
+    def close(self) -> None:
+        pass
+
+
+@pytest.fixture(scope="module")
+def shared_env():
+    from agsa.sim.env import DrivingEnv
+
+    env = DrivingEnv(EnvConfig(horizon=40), split="train", seed=0)
+    yield _SharedEnv(env)
+    env.close()
+
+
+OTHER_CONDITIONS = ["agsa", "rlif", "dagger", "bc", "agsa-fp-gate", "agsa-ensemble-gate", "agsa-no-pref",
+                    "agsa-no-eval", "agsa-rpsi-as-rpi", "agsa-lambda-0.01", "agsa-lambda-0.1", "agsa-T-2", "agsa-T-10"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", OTHER_CONDITIONS)
+def test_every_other_condition_runs_in_metadrive_and_writes_metrics(tmp_path, shared_env, name):
+    from agsa.conditions import condition_names, get_condition
+
+    assert set(OTHER_CONDITIONS) | {"pvp", "ensemble-dagger", "failure-prediction"} == set(condition_names())
+    cfg = with_overrides(AGSAConfig(), SMALL)
+    run = RunConfig(eval_every=0, final_eval_episodes=1, participant_episodes=1)
+    steps = 200
+    m = run_simulation(SimulationSpec(name, "expert-medium", steps, 0, tmp_path, cfg=cfg, env_cfg=EnvConfig(horizon=40),
+                                      run=run, progress=False), env=shared_env)
+    assert json.loads((tmp_path / "metrics.json").read_text()) == json.loads(json.dumps(m))
+    t = m["train"]
+    assert m["condition"] == name and m["env_steps"] == steps
+    assert t["human_control_steps"] + t["agent_steps"] == steps and t["updates"] == steps
+    assert m["test"]["episodes"] == 1
+    if get_condition(name).human_gated:
+        assert t["human_involvement_steps"] == steps  # monitoring counts
+    else:
+        assert t["human_involvement_steps"] == t["human_control_steps"]
