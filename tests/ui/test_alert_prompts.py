@@ -13,7 +13,7 @@ from PySide6.QtCore import Qt
 
 from app.ui.main_window import MainWindow
 from app.ui.settings import UiSettings
-from tests.ui.test_start_screen import ButtonBox
+from tests.ui.test_start_screen import wheel_session
 
 FAST = UiSettings(countdown_tick_ms=40, dashboard_refresh_ms=200)
 
@@ -101,12 +101,7 @@ def test_freeze_is_the_default_and_no_timeout_without_the_field(qtbot, store, pr
 
 
 def test_wheel_buttons_alone_decline_consent(qtbot, themed, store, protocol_file):
-    w = MainWindow(store, [protocol_file], confirm=lambda _t, _m: True)
-    box = ButtonBox()
-    w.device = box
-    qtbot.addWidget(w)
-    w.show()
-    w.start_screen.start_button.click()
+    w, box = wheel_session(qtbot, store, protocol_file)
     assert w.screen_name == "consent"
     sid = w.flow.backend.session_id
     box.press("no")  # first press: "are you sure?"
@@ -125,12 +120,7 @@ def test_wheel_buttons_answer_consent_choices(qtbot, themed, store, protocol_fil
     text = protocol_file.read_text().replace('consent_version = "1"',
                                              'consent_version = "1"\nconsent_choices = ["video recording"]')
     protocol_file.write_text(text)
-    w = MainWindow(store, [protocol_file], confirm=lambda _t, _m: True)
-    box = ButtonBox()
-    w.device = box
-    qtbot.addWidget(w)
-    w.show()
-    w.start_screen.start_button.click()
+    w, box = wheel_session(qtbot, store, protocol_file)
     box.press("confirm")  # agree
     qtbot.waitUntil(lambda: w.screen_name == "consent_choice", timeout=2000)
     box.press("no")

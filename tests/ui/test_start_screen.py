@@ -67,7 +67,8 @@ class ButtonBox:
         self._pending.clear()
 
 
-def test_wheel_buttons_answer_participant_screens(qtbot, themed, store, protocol_file):
+def wheel_session(qtbot, store, protocol_file):
+    """A window whose only input device is a ButtonBox, with a session started: (window, box)."""
     from app.ui.main_window import MainWindow
 
     w = MainWindow(store, [protocol_file], confirm=lambda _t, _m: True)
@@ -76,6 +77,11 @@ def test_wheel_buttons_answer_participant_screens(qtbot, themed, store, protocol
     qtbot.addWidget(w)
     w.show()
     w.start_screen.start_button.click()
+    return w, box
+
+
+def test_wheel_buttons_answer_participant_screens(qtbot, themed, store, protocol_file):
+    w, box = wheel_session(qtbot, store, protocol_file)
     assert w.screen_name == "consent"
     box.press("confirm")  # the wheel's confirm button agrees (the primary action)
     qtbot.waitUntil(lambda: w.screen_name == "instructions", timeout=2000)
