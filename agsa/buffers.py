@@ -63,6 +63,8 @@ class GateBatch(NamedTuple):
     """1.0 where the episode terminated within the transition (no bootstrap), (B,)."""
     steps: np.ndarray
     """k: control steps from s_t to next_obs, (B,) float32 (bootstrap with gamma**k)."""
+    failures: np.ndarray
+    """1.0 where the learner's own step (a_g = 0) was a failure (a crash, leaving the road), (B,)."""
 
 
 class PreferenceBatch(NamedTuple):
@@ -164,7 +166,8 @@ class RingBuffer:
             if size > self.capacity:
                 raise ValueError(f"checkpoint buffer holds {size} entries, capacity is {self.capacity}")
             for k, v in self._data.items():
-                v[:size] = state["data"][k]
+                # A field added after the checkpoint was written (D_g's 'failures') stays zero.
+                v[:size] = state["data"][k] if k in state["data"] else 0
             self._ptr, self._size = int(state["ptr"]), size
 
 
@@ -192,6 +195,7 @@ def gate_buffer(obs_dim: int, act_dim: int, seg_len: int, capacity: int) -> Ring
         "next_obs": ((obs_dim,), f32),
         "dones": ((), f32),
         "steps": ((), f32),
+        "failures": ((), f32),
     }
     return RingBuffer(spec, capacity, GateBatch)
 

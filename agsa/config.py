@@ -115,7 +115,15 @@ class GateConfig:
     learning_starts: int = 256
     buffer_size: int = 200_000
     eval_centred: bool = False
-    """Option (not in the paper): map I(s_t) in {0,1} to {-1,+1} so an unneeded takeover is penalised."""
+    """Option (not in the paper): map I(s_t) in {0,1} to {-1,+1} so an unneeded takeover is penalised
+    (the same as ``unneeded_cost = 1``)."""
+    unneeded_cost: float = 0.0
+    """Option (not in the paper): r_g of a takeover judged unneeded is -unneeded_cost instead of 0
+    (I(s_t) = 1 still earns +1); 0 = paper. Ignored when ``eval_centred`` is set."""
+    missed_takeover_penalty: float = 0.0
+    """Option (not in the paper): r_g of the gate's a_g = 0 transition whose learner step was a failure
+    (a crash or leaving the road: a needed takeover missed) is lowered by this; 0 = paper (a crash
+    under agent control costs the gate nothing, so a gate whose takeovers cost prefers the crash)."""
     epsilon_start: float = 0.0
     """Option (not in the paper): epsilon-greedy exploration of the gate, start value."""
     epsilon_end: float = 0.0

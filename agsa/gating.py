@@ -171,9 +171,13 @@ class ValueGateLearner:
         r = torch.zeros(len(batch.gate_actions))
         if cfg.use_eval_feedback:
             i_t = torch.as_tensor(batch.eval_feedback)
-            if cfg.gating.eval_centred:
-                i_t = 2.0 * i_t - 1.0  # option: an unneeded takeover costs -1 instead of 0
+            cost = 1.0 if cfg.gating.eval_centred else cfg.gating.unneeded_cost
+            if cost:
+                i_t = i_t - cost * (1.0 - i_t)  # option: an unneeded takeover costs -cost instead of 0
             r = r + is_takeover * i_t
+        if cfg.gating.missed_takeover_penalty:
+            # option: the learner failed on a step the gate left to it (a needed takeover missed)
+            r = r - cfg.gating.missed_takeover_penalty * (1.0 - is_takeover) * torch.as_tensor(batch.failures)
         if cfg.use_pref_feedback:
             r_psi_sum = reward_model.segment_sum(
                 torch.as_tensor(batch.seg_obs), torch.as_tensor(batch.seg_actions), torch.as_tensor(batch.seg_mask)

@@ -33,6 +33,7 @@ TakeoverRequested stays in the record and is counted.
 
 from __future__ import annotations
 
+import math
 import pickle
 from dataclasses import dataclass, field
 from enum import Enum
@@ -46,7 +47,7 @@ from agsa.conditions import Condition, get_condition
 from agsa.config import AGSAConfig
 from agsa.gating import Gate, GateDecision
 from agsa.learners.base import ActingPolicy
-from agsa.participants.base import DriveContext, Participant, Segment
+from agsa.participants.base import DriveContext, GroundTruth, Participant, Segment
 
 
 class EnvLike(Protocol):
@@ -104,6 +105,10 @@ class StepRecord:
     success: bool
     route_completion: float
     done: bool
+    speed: float = math.nan
+    """The car's speed after the step (m/s; NaN where the env does not report it)."""
+    failure: bool = False
+    """The step had a safety cost or ended the episode without success (``is_failure``)."""
 
 
 @dataclass(frozen=True)
@@ -137,6 +142,10 @@ class SegmentFinished:
     """p_t versus the previous segment; None for the first segment or when not asked."""
     evaluation_rt_s: float | None = None
     preference_rt_s: float | None = None
+    evaluation_truth: int | None = None
+    """The ground truth of I(s_t), where the participant is simulated (``true_evaluation``); never trained on."""
+    truth_reasons: tuple[str, ...] = ()
+    """Which of the judge's rules fired at s_t (simulated participants)."""
 
 
 @dataclass(frozen=True)
@@ -177,6 +186,7 @@ class _Takeover:
     agent_action: np.ndarray
     segment: Segment = field(default_factory=Segment)
     prejudged_eval: int | None = None
+    truth: GroundTruth | None = None
     end_obs: np.ndarray | None = None
     terminated: bool = False
     evaluation: int | None = None
@@ -194,6 +204,24 @@ class LoopStats:
     episodes_done: int = 0
     total_cost: float = 0.0
     successes: int = 0
+    learner_transitions: int = 0
+    """D_l transitions written."""
+    learner_penalised: int = 0
+    """D_l transitions written with r_pi = -1 (before a takeover, or a failure with failure_as_takeover)."""
+    agent_failures: int = 0
+    """Agent-controlled steps that were failures (``is_failure``)."""
+    evaluations: int = 0
+    evaluations_yes: int = 0
+    """I(s_t) answers of 1 (takeover needed)."""
+    truths: int = 0
+    truths_yes: int = 0
+    """Ground-truth 'needed' at the takeovers whose truth is known (simulated participants)."""
+
+
+def is_failure(res: Any) -> bool:
+    """A step that went wrong: a safety cost (a crash or leaving the road; SafeMetaDriveEnv does not end
+    the episode on a crash) or an episode that terminated without arriving. A timeout is not a failure."""
+    return float(res.cost) > 0.0 or (bool(res.terminated) and not bool(res.success))
 
 
 class InteractionLoop:
@@ -231,7 +259,8 @@ class InteractionLoop:
         self.obs: np.ndarray | None = None
         self.previous_intervene = False
         self.needs_reset = True
-        self._pending_l: tuple[np.ndarray, np.ndarray, np.ndarray, bool] | None = None
+        self._pending_l: tuple[np.ndarray, np.ndarray, np.ndarray, bool, bool] | None = None
+        """(s, a, s', terminated, failed) of the learner's last step, completed at the next decision."""
         self._takeover: _Takeover | None = None
         self._previous_segment: Segment | None = None
         self._segments = 0
@@ -307,6 +336,11 @@ class InteractionLoop:
         tk = self._takeover
         assert tk is not None
         tk.evaluation, tk.evaluation_rt = int(evaluation), rt_s
+        self.stats.evaluations += 1
+        self.stats.evaluations_yes += int(evaluation)
+        if tk.truth is not None:
+            self.stats.truths += 1
+            self.stats.truths_yes += int(tk.truth.needed)
         if self.ask_pref and self._previous_segment is not None:
             self.state = LoopState.ASK_PREFERENCE
             return []
@@ -329,6 +363,7 @@ class InteractionLoop:
             if tk.prejudged_eval is None:
                 ctx = DriveContext(self.env, tk.start_obs, tk.agent_action, tk.start_step)  # type: ignore[arg-type]
                 tk.prejudged_eval = int(self.participant.evaluate(ctx))
+                tk.truth = self.participant.true_evaluation(ctx)
             return self.answer_evaluation(tk.prejudged_eval, None)
         if self.state is LoopState.ASK_PREFERENCE:
             assert tk is not None and self._previous_segment is not None
@@ -365,6 +400,7 @@ class InteractionLoop:
             tk = _Takeover(start_obs=s_t, start_step=self.stats.env_steps, agent_action=a_pi)
             if self.ask_eval and not self.interactive:
                 tk.prejudged_eval = int(self.participant.evaluate(ctx))
+                tk.truth = self.participant.true_evaluation(ctx)
             self._takeover = tk
             self.stats.takeovers += 1
             self._ep.takeovers += 1
@@ -375,6 +411,7 @@ class InteractionLoop:
         # Lines 10-11: complete the learner's previous transition with r_pi = 0, then act.
         self._flush_learner(r_pi=0.0, done=None)
         res = self.env.step(a_pi)
+        failed = is_failure(res)
         self.buffers.d_g.append(  # (s_t, 0, s_{t+1}, lambda r_psi(s_t, a_t))
             obs=s_t,
             gate_actions=0,
@@ -383,15 +420,15 @@ class InteractionLoop:
             next_obs=res.obs,
             dones=float(res.terminated),
             steps=1.0,
+            failures=float(failed),  # option gating.missed_takeover_penalty reads it
         )
-        self._pending_l = (s_t, a_pi, res.obs, bool(res.terminated))
+        self._pending_l = (s_t, a_pi, res.obs, bool(res.terminated), failed)
         self.previous_intervene = False
         self.stats.agent_steps += 1
+        self.stats.agent_failures += int(failed)
         self._record(events, "agent", a_pi, a_pi, decision, res)
         if res.done:
-            # Option (not in the paper): a failure ends the learner's trajectory like a takeover would.
-            failed = bool(res.terminated) and not bool(res.success)
-            self._flush_learner(r_pi=-1.0 if failed and self.cfg.failure_as_takeover else 0.0, done=None)
+            self._flush_learner(r_pi=0.0, done=None)
             self._end_episode(events, res, in_takeover=False)
 
     def _human_step(self, events: list[Event]) -> None:
@@ -454,6 +491,7 @@ class InteractionLoop:
                 dones=float(tk.terminated),
                 # bootstrap with gamma**(j+k) (see agsa/gating.py); j = 0 unless the alert was slowed
                 steps=float(tk.alert_steps + len(seg)),
+                failures=0.0,
             )
         if preference is not None and self._previous_segment is not None:
             prev = self._previous_segment
@@ -472,6 +510,8 @@ class InteractionLoop:
             preference=preference,
             evaluation_rt_s=tk.evaluation_rt,
             preference_rt_s=pref_rt,
+            evaluation_truth=None if tk.truth is None or not self.ask_eval else int(tk.truth.needed),
+            truth_reasons=() if tk.truth is None or not self.ask_eval else tk.truth.reasons,
         )
         self._segments += 1
         self._previous_segment = seg
@@ -480,13 +520,22 @@ class InteractionLoop:
         return [event]
 
     def _flush_learner(self, r_pi: float, done: bool | None) -> None:
-        """Complete the pending D_l transition (s_{t-1}, a_{t-1}, s_t) with its r_pi."""
+        """Complete the pending D_l transition (s_{t-1}, a_{t-1}, s_t) with its r_pi.
+
+        Option ``failure_as_takeover`` (not in the paper): a failure (``is_failure``: a crash, leaving
+        the road) is penalised like the step before a takeover, r_pi = -1; a terminal failure no
+        longer is the learner's best outcome (r = 0 and nothing after).
+        """
         if self._pending_l is None:
             return
-        s, a, s_next, terminated = self._pending_l
+        s, a, s_next, terminated, failed = self._pending_l
+        if failed and self.cfg.failure_as_takeover:
+            r_pi = -1.0
         self.buffers.d_l.append(
             obs=s, actions=a, rewards=r_pi, next_obs=s_next, dones=float(terminated if done is None else done)
         )
+        self.stats.learner_transitions += 1
+        self.stats.learner_penalised += int(r_pi < 0)
         self._pending_l = None
 
     # -- episodes and events ------------------------------------------------------------------
@@ -542,6 +591,8 @@ class InteractionLoop:
                 success=bool(res.success),
                 route_completion=float(res.route_completion),
                 done=bool(res.done),
+                speed=float(getattr(res, "speed", math.nan)),
+                failure=is_failure(res),
             )
         )
         self.stats.env_steps += 1

@@ -7,8 +7,9 @@ learning agent alone (no gate, no participant; paper §4) on the test maps every
 ``RunConfig.eval_every`` env steps (at the next episode end, because MetaDrive is
 rebuilt to switch maps) and at the end, scores the participant driving alone on the
 same test maps, and writes DIR/metrics.json, DIR/learning_curve.csv and
-DIR/checkpoint.pt, and DIR/train_log.csv (attention rate and losses every
-TRAIN_LOG_EVERY steps). Training runs inline here at ``updates_per_step`` gradient steps
+DIR/checkpoint.pt, DIR/train_log.csv (attention rate, the dynamics instruments of
+agsa/diagnostics.py and the losses every TRAIN_LOG_EVERY steps), DIR/takeovers.csv and
+DIR/diagnostics.png. Training runs inline here at ``updates_per_step`` gradient steps
 per env step; the app runs the same Trainer on a worker thread.
 """
 
@@ -26,6 +27,7 @@ from typing import Any
 
 from agsa.checkpoint import load_checkpoint, save_checkpoint
 from agsa.conditions import get_condition
+from agsa.diagnostics import WINDOW_FIELDS, RunDiagnostics, plot_diagnostics
 from agsa.config import AGSAConfig, EnvConfig, RunConfig
 from agsa.evaluation import EvalSummary, evaluate_participant, evaluate_policy
 from agsa.loop import Event, InteractionLoop, StepRecord
@@ -39,12 +41,11 @@ TRAIN_LOG_EVERY = 250
 TRAIN_LOG_FIELDS = [
     "env_step",
     "wall_seconds",
-    "window_attention_rate",
     "attention_rate",
     "takeovers",
     "train_safety_cost",
     "episodes",
-    "mean_gate_tendency",
+    *WINDOW_FIELDS,
     "actor_loss",
     "qf_loss",
     "qf1",
@@ -195,7 +196,9 @@ def run_simulation(
     log_writer = csv.DictWriter(log_fh, fieldnames=TRAIN_LOG_FIELDS, restval="")
     if log_fh.tell() == 0:
         log_writer.writeheader()
-    window = {"human": 0, "steps": 0, "tendency": 0.0, "n_tendency": 0}
+    diag = RunDiagnostics()
+    if spec.resume is None and (out / "takeovers.csv").exists():
+        (out / "takeovers.csv").unlink()  # a fresh run's takeovers only
     last_stats: dict[str, float] = {}
     last_eval = "-"
     t_train = time.perf_counter()
@@ -209,31 +212,26 @@ def run_simulation(
                 st = trainer.train(n)
                 last_stats = {**st.learner, **st.gate, **st.reward_model} or last_stats
                 owed -= n
-            for e in events:
-                if isinstance(e, StepRecord):
-                    window["steps"] += 1
-                    window["human"] += e.controller == "human"
-                    if e.controller == "agent" and e.gate_tendency == e.gate_tendency:  # not NaN
-                        window["tendency"] += e.gate_tendency
-                        window["n_tendency"] += 1
-            if window["steps"] >= TRAIN_LOG_EVERY:
+        for e in events:
+            diag.on_event(e)
+        if n_steps:
+            if diag.window_steps >= TRAIN_LOG_EVERY:
                 s_ = loop.stats
                 known = {k: round(v, 5) for k, v in last_stats.items() if k in TRAIN_LOG_FIELDS}
                 other = {k: round(v, 5) for k, v in last_stats.items() if k not in TRAIN_LOG_FIELDS}
                 log_writer.writerow({
                     "env_step": s_.env_steps,
                     "wall_seconds": round(time.perf_counter() - t_start, 2),
-                    "window_attention_rate": window["human"] / window["steps"],
                     "attention_rate": human_involvement(s_, condition.human_gated) / max(1, s_.env_steps),
                     "takeovers": s_.takeovers,
                     "train_safety_cost": s_.total_cost,
                     "episodes": s_.episodes_done,
-                    "mean_gate_tendency": window["tendency"] / max(1, window["n_tendency"]),
+                    **diag.row(s_),
                     **known,
                     "other_stats": json.dumps(other) if other else "",
                 })
                 log_fh.flush()
-                window = {"human": 0, "steps": 0, "tendency": 0.0, "n_tendency": 0}
+                diag.write_takeovers(out / "takeovers.csv", append=True)
             since_publish += n_steps
             if since_publish >= run.publish_every:
                 loop.load_weights(trainer.publish())
@@ -288,6 +286,10 @@ def run_simulation(
             "episodes": s.episodes_done,
             "success_rate": s.successes / max(1, s.episodes_done),
             "updates": trainer.updates,
+            "judged_needed_rate": s.evaluations_yes / s.evaluations if s.evaluations else None,
+            "truly_needed_rate": s.truths_yes / s.truths if s.truths else None,
+            "learner_penalised_share": s.learner_penalised / s.learner_transitions if s.learner_transitions else None,
+            "agent_failures": s.agent_failures,
             "buffer_sizes": {k: len(b) for k, b in trainer.buffers.named().items()},
         },
         "test": final.as_dict(),
@@ -310,6 +312,11 @@ def run_simulation(
         w.writeheader()
         w.writerows(curve)
     log_fh.close()
+    diag.write_takeovers(out / "takeovers.csv", append=True)
+    try:
+        plot_diagnostics(out / "train_log.csv", out / "diagnostics.png", f"{condition.name} / {spec.participant} / seed {spec.seed}")
+    except (ValueError, OSError) as exc:  # a figure must never cost a run its metrics
+        log.warning("diagnostics figure not written: %s", exc)
     log.info("wrote %s", out / "metrics.json")
     return metrics
 

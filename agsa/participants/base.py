@@ -44,6 +44,16 @@ class Segment:
         return np.stack(self.actions).astype(np.float32)
 
 
+@dataclass(frozen=True)
+class GroundTruth:
+    """What a simulated participant's judgement says before its profile's errors."""
+
+    needed: bool
+    """Was the takeover needed?"""
+    reasons: tuple[str, ...] = ()
+    """Which rules fired (agsa/participants/danger.py REASONS; empty for other judgements)."""
+
+
 @dataclass
 class DriveContext:
     """What a participant can see at a control step."""
@@ -68,6 +78,13 @@ class Participant(Protocol):
 
     def evaluate(self, ctx: DriveContext) -> int:
         """I(s_t) in {0, 1}: was the takeover the gate requested at s_t needed?"""
+        ...
+
+    def true_evaluation(self, ctx: DriveContext) -> GroundTruth | None:
+        """The ground truth of I(s_t) where it is known (simulated participants), else None.
+
+        Logged beside the answer so every run shows how good its labels were; never trained on.
+        """
         ...
 
     def prefer(self, current: Segment, previous: Segment) -> float:

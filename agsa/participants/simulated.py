@@ -1,11 +1,18 @@
 """Simulated participants: the PPO expert with seeded, named imperfections.
 
 Ground truth, defined here and nowhere else:
-- *Takeover needed* (I = 1): the expert's probability of the learning agent's action is below
+- *Takeover needed* (I = 1), by the profile's ``judgement``:
+  ``"danger"`` (default): what a person watching the road would call needed — about to leave the
+  road or collide under the learner's proposed action, facing the wrong way, or stuck
+  (agsa/participants/danger.py, with the profile's look-ahead and margin);
+  ``"egpo"``: the expert's probability of the learning agent's action is below
   ``takeover_threshold`` (EGPO / PVP4Real's fake human: below 1 - 0.95), with the probability
   taken as the two-sided Gaussian tail mass (``expert.action_tail_probability``) and the expert's
   std floored at ``judgement_std_floor`` (its steering std is ~0.006, which would flag any
-  deviation a person could not even see).
+  deviation a person could not even see). The EGPO rule calls almost every action of an
+  untrained learner "needed" (BENCHMARKS.md, "The gate's incentives").
+  The same judgement answers I(s_t), decides human-gated takeovers (``wants_takeover``) and
+  labels failure prediction's data.
 - *Preference*: the paper simulates preferences by comparing environment rewards. p_t = 1 if
   R(sigma) - R(sigma') > tie_margin, 0 if < -tie_margin, else 0.5, where R is the sum of
   MetaDrive's step reward over the segment.
@@ -24,11 +31,13 @@ from pathlib import Path
 import numpy as np
 
 from agsa.config import ConfigError
-from agsa.participants.base import DriveContext, Segment
+from agsa.participants.base import DriveContext, GroundTruth, Segment
+from agsa.participants.danger import DangerJudge
 from agsa.participants.expert import action_tail_probability, expert_distribution
 
 PROFILES_FILE = Path(__file__).with_name("profiles.toml")
 PREFERENCE_ANSWERS = (0.0, 0.5, 1.0)
+JUDGEMENTS = ("danger", "egpo")
 
 
 @dataclass(frozen=True)
@@ -55,8 +64,20 @@ class Profile:
     """Lower bound on the expert's std when judging an action: people cannot see tiny deviations."""
     fatigue_per_1k_steps: float
     """Linear fatigue per 1000 environment steps."""
+    judgement: str = "danger"
+    """How 'takeover needed' is decided: 'danger' (a person watching the road) or 'egpo'."""
+    lookahead_s: float = 1.5
+    """danger: how far ahead the participant extrapolates the car's motion (s)."""
+    safety_margin_m: float = 0.2
+    """danger: clearance from the road's edge and other objects the participant insists on (m)."""
+    stuck_window_s: float = 3.0
+    """danger: how long the car must stand before the participant calls it stuck (s)."""
 
     def __post_init__(self) -> None:
+        if self.judgement not in JUDGEMENTS:
+            raise ConfigError(f"profile '{self.name}': judgement must be one of {JUDGEMENTS}, got {self.judgement!r}")
+        if self.lookahead_s <= 0 or self.safety_margin_m < 0 or self.stuck_window_s <= 0:
+            raise ConfigError(f"profile '{self.name}': lookahead_s and stuck_window_s must be > 0, safety_margin_m >= 0")
         for f in ("eval_accuracy", "preference_noise", "monitoring_lapse", "takeover_threshold"):
             v = getattr(self, f)
             if not 0.0 <= v <= 1.0:
@@ -71,10 +92,11 @@ def load_profiles(path: Path = PROFILES_FILE) -> dict[str, Profile]:
     with path.open("rb") as fh:
         raw = tomllib.load(fh)
     names = {f.name for f in fields(Profile)} - {"name"}
+    optional = {"judgement", "lookahead_s", "safety_margin_m", "stuck_window_s"}
     profiles = {}
     for name, table in raw.items():
         unknown = set(table) - names
-        missing = names - set(table)
+        missing = names - set(table) - optional
         if unknown or missing:
             raise ConfigError(
                 f"profile '{name}' in {path}: unknown keys {sorted(unknown)}, missing keys {sorted(missing)}"
@@ -104,6 +126,9 @@ class SimulatedParticipant:
         self._mon_rng = np.random.default_rng(mon_ss)
         self._queue: deque[np.ndarray] = deque()
         self._last_act_step = -10
+        self.danger = DangerJudge(
+            lookahead_s=profile.lookahead_s, margin_m=profile.safety_margin_m, stuck_window_s=profile.stuck_window_s
+        )
 
     # -- imperfections ------------------------------------------------------------------
     def fatigue(self, env_step: int) -> float:
@@ -114,7 +139,9 @@ class SimulatedParticipant:
 
     # -- ground truth ---------------------------------------------------------------------
     def takeover_needed(self, ctx: DriveContext) -> bool:
-        """Ground truth: the expert finds the agent's action improbable (EGPO rule)."""
+        """Ground truth: the profile's judgement (module doc)."""
+        if self.profile.judgement == "danger":
+            return self.danger.judge(ctx.env, ctx.agent_action).needed
         mean, std = expert_distribution(ctx.env.vehicle)
         std = np.maximum(std, self.profile.judgement_std_floor)
         return action_tail_probability(ctx.agent_action, mean, std) < self.profile.takeover_threshold
@@ -141,6 +168,13 @@ class SimulatedParticipant:
         noise = self.profile.action_noise + self.fatigue(ctx.env_step)
         action = seen + self._act_rng.normal(0.0, noise, size=seen.shape)
         return np.clip(action, -1.0, 1.0).astype(np.float32)
+
+    def true_evaluation(self, ctx: DriveContext) -> GroundTruth:
+        """I(s_t) before the profile's errors, with its reasons: logged beside the answer."""
+        if self.profile.judgement == "danger":
+            verdict = self.danger.judge(ctx.env, ctx.agent_action)
+            return GroundTruth(verdict.needed, verdict.reasons)
+        return GroundTruth(self.takeover_needed(ctx), ("egpo",))
 
     def evaluate(self, ctx: DriveContext) -> int:
         truth = self.takeover_needed(ctx)

@@ -9,6 +9,7 @@ Callers switch only at episode boundaries.
 from __future__ import annotations
 
 import logging
+from collections import deque
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -19,6 +20,8 @@ from agsa.sim.assets import ensure_no_asset_download
 
 Split = Literal["train", "test"]
 log = logging.getLogger("agsa.sim")
+SPEED_HISTORY_STEPS = 100
+"""Steps of speed history kept per episode (10 s at 0.1 s a step)."""
 
 
 @dataclass(frozen=True)
@@ -39,6 +42,8 @@ class StepResult:
     crash: bool
     out_of_road: bool
     info: dict[str, Any]
+    speed: float = float("nan")
+    """The ego car's speed after the step, m/s."""
 
     @property
     def done(self) -> bool:
@@ -58,6 +63,8 @@ class DrivingEnv:
         self.map_seed: int | None = None
         self.episode_steps = 0
         self.obs: np.ndarray | None = None
+        self.speed_history: deque[float] = deque(maxlen=SPEED_HISTORY_STEPS)
+        """The ego car's speed (m/s) after each step of this episode, newest last (for 'stuck' judgements)."""
         self.use_split(split)
 
     # -- construction ---------------------------------------------------------------
@@ -126,6 +133,7 @@ class DrivingEnv:
         self.map_seed = self.next_seed() if map_seed is None else int(map_seed)
         obs, _ = self._env.reset(seed=self.map_seed)
         self.episode_steps = 0
+        self.speed_history.clear()
         self.obs = np.asarray(obs, dtype=np.float32)
         return self.obs
 
@@ -133,6 +141,7 @@ class DrivingEnv:
         a = np.clip(np.asarray(action, dtype=np.float64).reshape(-1), -1.0, 1.0)
         obs, reward, terminated, truncated, info = self._env.step(a)
         self.episode_steps += 1
+        self.speed_history.append(float(self._env.agent.speed))
         self.obs = np.asarray(obs, dtype=np.float32)
         return StepResult(
             obs=self.obs,
@@ -145,6 +154,7 @@ class DrivingEnv:
             crash=bool(info.get("crash", False)),
             out_of_road=bool(info.get("out_of_road", False)),
             info=info,
+            speed=self.speed_history[-1],
         )
 
     # -- view -------------------------------------------------------------------------

@@ -49,6 +49,10 @@ class ScreenParticipant:
     def evaluate(self, ctx: DriveContext) -> int:  # pragma: no cover - the screen asks instead
         raise RuntimeError("the on-screen participant answers through the prompt, not evaluate()")
 
+    def true_evaluation(self, ctx: DriveContext) -> None:
+        """A person's judgement has no ground truth we could know."""
+        return None
+
     def prefer(self, current: Segment, previous: Segment) -> float:  # pragma: no cover
         raise RuntimeError("the on-screen participant answers through the prompt, not prefer()")
 

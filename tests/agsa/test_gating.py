@@ -17,7 +17,7 @@ from tests.agsa.helpers import ChainEnv, FixedPolicy, build, run_steps, small_co
 OBS, ACT, T = 5, 2, 4
 
 
-def _transition(buf, a_g, i_t, k, done, rng):
+def _transition(buf, a_g, i_t, k, done, rng, failure=0.0):
     seg_o = np.zeros((T, OBS), np.float32)
     seg_a = np.zeros((T, ACT), np.float32)
     m = np.zeros(T, np.float32)
@@ -25,7 +25,8 @@ def _transition(buf, a_g, i_t, k, done, rng):
     seg_a[:k] = rng.uniform(-1, 1, (k, ACT))
     m[:k] = 1
     buf.append(obs=seg_o[0], gate_actions=a_g, eval_feedback=i_t, seg_obs=seg_o, seg_actions=seg_a, seg_mask=m,
-               next_obs=rng.normal(size=OBS).astype(np.float32), dones=float(done), steps=float(k))
+               next_obs=rng.normal(size=OBS).astype(np.float32), dones=float(done), steps=float(k),
+               failures=float(failure))
 
 
 def test_td_target_discounts_the_takeover_as_an_option():

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from agsa.participants.base import DriveContext, Segment
+from agsa.participants.base import DriveContext, GroundTruth, Segment
 
 
 @dataclass(frozen=True)
@@ -117,6 +117,9 @@ class ChainParticipant:
         self.evaluated.append(cell)
         truth = int(cell in self.env.danger)
         return truth if self.rng.random() >= self.eval_flip else 1 - truth
+
+    def true_evaluation(self, ctx: DriveContext) -> GroundTruth:
+        return GroundTruth(ChainEnv.cell(ctx.obs) in self.env.danger)
 
     def prefer(self, current: Segment, previous: Segment) -> float:
         diff = sum(current.env_rewards) - sum(previous.env_rewards)
