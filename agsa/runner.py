@@ -27,8 +27,8 @@ from typing import Any
 
 from agsa.checkpoint import load_checkpoint, save_checkpoint
 from agsa.conditions import get_condition
-from agsa.diagnostics import WINDOW_FIELDS, RunDiagnostics, plot_diagnostics
 from agsa.config import AGSAConfig, EnvConfig, RunConfig
+from agsa.diagnostics import WINDOW_FIELDS, RunDiagnostics, plot_diagnostics
 from agsa.evaluation import EvalSummary, evaluate_participant, evaluate_policy
 from agsa.loop import Event, InteractionLoop, StepRecord
 from agsa.participants import make_participant
