@@ -20,7 +20,11 @@ A takeover is judged needed when any of these holds (each a field of ``DangerJud
   velocity, the two footprints would overlap (plus ``margin_m``) within ``lookahead_s``;
 - *facing the wrong way*: heading more than ``max_heading_error_deg`` off the reference lane;
 - *stuck*: the car's mean speed over the last ``stuck_window_s`` is below ``stuck_speed_ms``
-  (it has stood for that long; at an episode's start the window must first fill).
+  (it has stood for that long; at an episode's start the window must first fill) and the
+  learner's proposed action would not get it going (the roll-out ends below that speed). A
+  person waits for a car that is pulling away; judging the window alone would call every
+  action "needed" for three seconds after a stop, and the learner could not tell that
+  pressing the throttle is what ends it.
 
 The roll-out holds the steering only briefly because a learner's proposal jitters (TD3's
 exploration noise): a person extrapolates where the car is heading, not a noisy wheel held
@@ -89,8 +93,8 @@ class DangerJudge:
             reasons.append("in_trouble")
         lane = _reference_lane(v)
         t_edge, t_hit = math.inf, math.inf
+        path = self.rollout(v, agent_action)
         if lane is not None:
-            path = self.rollout(v, agent_action)
             t_edge = self._time_to_edge(v, lane, path)
             t_hit = self._time_to_collision(env, v, path)
             if t_edge <= self.lookahead_s:
@@ -99,13 +103,13 @@ class DangerJudge:
                 reasons.append("collision")
             if abs(_heading_error(v, lane)) > math.radians(self.max_heading_error_deg):
                 reasons.append("wrong_way")
-        if self._stuck(env):
+        if self._stuck(env) and path[-1, 4] < self.stuck_speed_ms:
             reasons.append("stuck")
         return DangerVerdict(bool(reasons), tuple(reasons), t_edge, t_hit)
 
     # -- the roll-out ------------------------------------------------------------------------
     def rollout(self, v: Any, action: np.ndarray) -> np.ndarray:
-        """Predicted (t, x, y, heading) of the car's centre, one row per ``dt`` up to the look-ahead."""
+        """Predicted (t, x, y, heading, speed) of the car's centre, one row per ``dt`` up to the look-ahead."""
         steer, throttle = (float(np.clip(a, -1.0, 1.0)) for a in np.asarray(action, dtype=np.float64)[:2])
         x, y = (float(c) for c in v.position)
         heading, speed = float(v.heading_theta), float(v.speed)
@@ -114,7 +118,7 @@ class DangerJudge:
         accel = throttle * (ACCEL_PER_THROTTLE if throttle >= 0 else DECEL_PER_BRAKE)
         max_speed = float(getattr(v, "max_speed_m_s", 40.0))
         n = max(1, int(round(self.lookahead_s / self.dt)))
-        rows = np.empty((n, 4))
+        rows = np.empty((n, 5))
         for i in range(n):
             t = (i + 1) * self.dt
             delta = steer * max_steer if t <= self.steer_hold_s + 1e-9 else 0.0
@@ -123,7 +127,7 @@ class DangerJudge:
             heading += speed * math.tan(delta) / wheelbase * self.dt
             x += speed * math.cos(heading) * self.dt
             y += speed * math.sin(heading) * self.dt
-            rows[i] = (t, x, y, heading)
+            rows[i] = (t, x, y, heading, speed)
         return rows
 
     def _time_to_edge(self, v: Any, lane: Any, path: np.ndarray) -> float:
@@ -132,7 +136,7 @@ class DangerJudge:
         left_edge = lat_now - float(v.dist_to_left_side)  # lane frame: lateral grows to the right
         right_edge = lat_now + float(v.dist_to_right_side)
         half_w, half_l = float(v.WIDTH) / 2.0, float(v.LENGTH) / 2.0
-        for t, x, y, heading in path:
+        for t, x, y, heading, _ in path:
             lon, lat = lane.local_coordinates(np.array([x, y]))
             err = _wrap(heading - float(lane.heading_theta_at(lon)))
             half_extent = half_w * abs(math.cos(err)) + half_l * abs(math.sin(err))
@@ -156,7 +160,7 @@ class DangerJudge:
             return math.inf
         pos, vel, half = pos[ahead], vel[ahead], half[ahead]
         ego_half_l, ego_half_w = float(v.LENGTH) / 2.0, float(v.WIDTH) / 2.0
-        for t, x, y, heading in path:
+        for t, x, y, heading, _ in path:
             rel = pos + vel * t - np.array([x, y])
             c, s = math.cos(heading), math.sin(heading)
             lon = rel[:, 0] * c + rel[:, 1] * s
