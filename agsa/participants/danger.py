@@ -13,9 +13,10 @@ A takeover is judged needed when any of these holds (each a field of ``DangerJud
 - *already in trouble*: the car is in contact with a vehicle, an object or the sidewalk, or
   off the road;
 - *about to leave the road*: the car, rolled forward from its pose with a kinematic bicycle
-  model under the learner's proposed action (steering held ``steer_hold_s``, then the wheel
-  straight; throttle held), would touch the road's edge (the lines MetaDrive calls
-  out-of-road) within ``lookahead_s``, keeping ``margin_m``;
+  model under the learner's proposed action (steering held ``steer_hold_s``, then the car keeps
+  the heading error to the road it has then, following the road's bends; throttle held), would
+  touch the road's edge (the lines MetaDrive calls out-of-road) within ``lookahead_s``, keeping
+  ``margin_m``;
 - *about to collide*: on the same roll-out, with every other object moving at its current
   velocity, the two footprints would overlap (plus ``margin_m``) within ``lookahead_s``;
 - *facing the wrong way*: heading more than ``max_heading_error_deg`` off the reference lane;
@@ -27,8 +28,9 @@ A takeover is judged needed when any of these holds (each a field of ``DangerJud
   pressing the throttle is what ends it.
 
 The roll-out holds the steering only briefly because a learner's proposal jitters (TD3's
-exploration noise): a person extrapolates where the car is heading, not a noisy wheel held
-for seconds. Rear-end risk from traffic behind is not the learner's fault and not judged
+exploration noise): a person extrapolates where the car is heading relative to the road, not a
+noisy wheel held for seconds. (Straightening the wheel instead flagged 10 % of the expert's own
+steps in bends as "leaving the road"; BENCHMARKS.md has the validation.) Rear-end risk from traffic behind is not the learner's fault and not judged
 (objects behind the car are ignored).
 """
 
@@ -93,7 +95,7 @@ class DangerJudge:
             reasons.append("in_trouble")
         lane = _reference_lane(v)
         t_edge, t_hit = math.inf, math.inf
-        path = self.rollout(v, agent_action)
+        path = self.rollout(v, agent_action, lane)
         if lane is not None:
             t_edge = self._time_to_edge(v, lane, path)
             t_hit = self._time_to_collision(env, v, path)
@@ -108,7 +110,7 @@ class DangerJudge:
         return DangerVerdict(bool(reasons), tuple(reasons), t_edge, t_hit)
 
     # -- the roll-out ------------------------------------------------------------------------
-    def rollout(self, v: Any, action: np.ndarray) -> np.ndarray:
+    def rollout(self, v: Any, action: np.ndarray, lane: Any = None) -> np.ndarray:
         """Predicted (t, x, y, heading, speed) of the car's centre, one row per ``dt`` up to the look-ahead."""
         steer, throttle = (float(np.clip(a, -1.0, 1.0)) for a in np.asarray(action, dtype=np.float64)[:2])
         x, y = (float(c) for c in v.position)
@@ -119,12 +121,20 @@ class DangerJudge:
         max_speed = float(getattr(v, "max_speed_m_s", 40.0))
         n = max(1, int(round(self.lookahead_s / self.dt)))
         rows = np.empty((n, 5))
+        err: float | None = None  # heading error to the road, fixed when the hold ends
         for i in range(n):
             t = (i + 1) * self.dt
-            delta = steer * max_steer if t <= self.steer_hold_s + 1e-9 else 0.0
             speed = min(max(0.0, speed + accel * self.dt), max_speed)
-            # MetaDrive's positive steer turns left (the heading angle grows).
-            heading += speed * math.tan(delta) / wheelbase * self.dt
+            if t <= self.steer_hold_s + 1e-9 or lane is None:
+                delta = steer * max_steer if t <= self.steer_hold_s + 1e-9 else 0.0
+                # MetaDrive's positive steer turns left (the heading angle grows).
+                heading += speed * math.tan(delta) / wheelbase * self.dt
+            else:
+                lon, _ = lane.local_coordinates(np.array([x, y]))
+                road = float(lane.heading_theta_at(lon))
+                if err is None:
+                    err = _wrap(heading - road)
+                heading = road + err
             x += speed * math.cos(heading) * self.dt
             y += speed * math.sin(heading) * self.dt
             rows[i] = (t, x, y, heading, speed)
