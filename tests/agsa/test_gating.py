@@ -125,3 +125,33 @@ def test_takeover_budget_option_keeps_only_the_top_advantages():
     paper = ValueGate(OBS, GateConfig(hidden=(8,)), np.random.default_rng(0))
     paper.q.load_state_dict(gate.q.state_dict())
     assert all(paper.decide(rng.normal(size=OBS).astype(np.float32), np.zeros(ACT), 0).intervene for _ in range(50))
+
+
+def test_unneeded_cost_and_missed_takeover_penalty_enter_r_g():
+    """Options: an unneeded takeover costs -c; a learner failure on a step the gate left to it costs -p."""
+    rng = np.random.default_rng(0)
+    base = AGSAConfig(gating=GateConfig(hidden=(8,)), reward_model=RewardModelConfig(hidden=(8,)), use_pref_feedback=False)
+    rm = RewardModel(OBS, ACT, base.reward_model)
+    buf = gate_buffer(OBS, ACT, T, 8)
+    _transition(buf, 1, 1.0, T, False, rng)  # needed takeover
+    _transition(buf, 1, 0.0, T, False, rng)  # unneeded takeover
+    _transition(buf, 0, 0.0, 1, False, rng, failure=1.0)  # the learner crashed on its own step
+    _transition(buf, 0, 0.0, 1, False, rng)  # a quiet agent step
+    b = buf.all()
+    paper = ValueGateLearner(OBS, base).gate_rewards(b, rm)
+    assert paper.tolist() == [1.0, 0.0, 0.0, 0.0]
+    opt = with_overrides(base, {"gating": {"unneeded_cost": 0.5, "missed_takeover_penalty": 2.0}})
+    assert ValueGateLearner(OBS, opt).gate_rewards(b, rm).tolist() == [1.0, -0.5, -2.0, 0.0]
+    centred = with_overrides(base, {"gating": {"eval_centred": True, "unneeded_cost": 0.5}})
+    assert ValueGateLearner(OBS, centred).gate_rewards(b, rm).tolist() == [1.0, -1.0, 0.0, 0.0]
+
+
+def test_the_loop_marks_a_crash_under_agent_control_as_a_gate_failure():
+    """D_g's 'failures' is 1 exactly on the agent step that crashed (the toy chain's danger cell)."""
+    env = ChainEnv(length=8, danger=(3,), seed=2)
+    trainer, loop, _ = build(env, small_config(), policy=FixedPolicy(-0.5))
+    while loop.stats.episodes_done < 1:
+        loop.advance()
+    d_g = trainer.buffers.d_g.all()
+    assert d_g.failures.tolist() == [0.0, 0.0, 0.0, 1.0]
+    assert loop.stats.agent_failures == 1

@@ -78,3 +78,35 @@ def test_participant_alone_scores_are_reused_only_under_the_same_settings(tmp_pa
     assert run(tmp_path / "b", 1)["participant_alone"]["episodic_return"] == -12345.0
     assert run(tmp_path / "c", 2)["participant_alone"]["episodic_return"] != -12345.0  # other settings: rescored
     assert json.loads(cache.read_text())["key"]["episodes"] == 2
+
+
+def test_every_run_writes_its_dynamics_instruments(tmp_path: Path) -> None:
+    """train_log.csv carries the window figures, takeovers.csv every takeover with its truth, and a figure."""
+    import agsa.runner as runner
+
+    env = ChainEnv(length=12, danger=(5, 6, 7), seed=0)
+    env.cfg = EvalChainEnv.cfg
+    env.use_split = lambda split: None
+    env.close = lambda: None
+    old = runner.TRAIN_LOG_EVERY
+    runner.TRAIN_LOG_EVERY = 50
+    try:
+        spec = SimulationSpec(condition="agsa", participant="toy", env_steps=300, seed=0, out_dir=tmp_path,
+                              cfg=small_config(), run=RunConfig(eval_every=0, final_eval_episodes=1,
+                                                                participant_episodes=1), progress=False)
+        m = run_simulation(spec, env=env, participant_factory=lambda seed: ChainParticipant(env, seed=seed))
+    finally:
+        runner.TRAIN_LOG_EVERY = old
+    log = list(csv.DictReader((tmp_path / "train_log.csv").open()))
+    assert len(log) >= 5
+    for field in ("window_takeovers", "window_truly_needed", "window_penalised_share", "mean_stretch",
+                  "gate_gap_mean", "gate_gap_positive", "learner_progress"):
+        assert field in log[0]
+    assert sum(int(r["window_takeovers"]) for r in log) <= m["train"]["takeovers"]
+    takeovers = list(csv.DictReader((tmp_path / "takeovers.csv").open()))
+    assert len(takeovers) >= m["train"]["takeovers"] - 1  # the last one may still be open at the budget
+    # The toy participant's truth is its danger cells; its answers are exact (eval_flip = 0).
+    assert all(r["evaluation"] == r["evaluation_truth"] for r in takeovers)
+    assert (tmp_path / "diagnostics.png").stat().st_size > 10_000
+    assert m["train"]["truly_needed_rate"] == m["train"]["judged_needed_rate"]
+    json.dumps(m)  # metrics stay JSON
