@@ -127,6 +127,10 @@ class GateConfig:
     epsilon_start: float = 0.0
     """Option (not in the paper): epsilon-greedy exploration of the gate, start value."""
     epsilon_end: float = 0.0
+    explored_takeover_penalises_learner: bool = False
+    """With epsilon-greedy exploration: does a takeover the gate took at random (not by Eq. 1) give the
+    learner r_pi = -1 and end its trajectory? False: r_pi = 0 and the trajectory is cut, not ended
+    (bootstrapped), because a coin flip says nothing about the learner's action. Irrelevant at epsilon 0."""
     epsilon_decay_steps: int = 10_000
     """Linear decay length of epsilon in environment steps."""
     q_init_bias: float = 0.0

@@ -396,7 +396,10 @@ class InteractionLoop:
         self.last_decision = decision
         # Line 4: Q_g(s_t,1) > Q_g(s_t,0) and not previous_intervene
         if decision.intervene and not self.previous_intervene:
-            self._flush_learner(r_pi=-1.0, done=True)  # line 5
+            if decision.explored and not self.cfg.gating.explored_takeover_penalises_learner:
+                self._flush_learner(r_pi=0.0, done=False)  # a coin flip, not a verdict on the learner
+            else:
+                self._flush_learner(r_pi=-1.0, done=True)  # line 5
             tk = _Takeover(start_obs=s_t, start_step=self.stats.env_steps, agent_action=a_pi)
             if self.ask_eval and not self.interactive:
                 tk.prejudged_eval = int(self.participant.evaluate(ctx))

@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from agsa.gating import GateDecision
 from tests.agsa.helpers import ChainEnv, FixedPolicy, ScriptedGate, build, run_steps, small_config
 
 
@@ -71,3 +72,24 @@ def test_bc_step_runs_only_when_the_option_is_on():
         run_steps(trainer, loop, 200, train=False)
         stats = trainer.train(2)
         assert ("bc_loss" in stats.learner) is expect
+
+
+class _CoinGate(ScriptedGate):
+    """A takeover at the listed steps, flagged as epsilon-greedy exploration (not Eq. 1)."""
+
+    def decide(self, obs, agent_action, env_step):
+        d = super().decide(obs, agent_action, env_step)
+        return GateDecision(d.intervene, d.tendency, explored=d.intervene)
+
+
+def test_an_exploratory_takeover_cuts_the_learner_trajectory_without_a_penalty():
+    env = ChainEnv(length=8, danger=(), seed=2)
+    for penalise, reward, done in ((False, 0.0, 0.0), (True, -1.0, 1.0)):
+        cfg = small_config(gating={"explored_takeover_penalises_learner": penalise})
+        trainer, loop, _ = build(env, cfg, policy=FixedPolicy(0.5), gate=_CoinGate({2}))
+        while loop.stats.episodes_done < 1:
+            loop.advance()
+        d_l = trainer.buffers.d_l.all()
+        # 0->1, then the coin-flip takeover at step 2 completes the transition 1->2.
+        assert d_l.rewards[1] == reward and d_l.dones[1] == done
+        assert d_l.rewards.tolist().count(-1.0) == int(penalise)
