@@ -116,6 +116,35 @@ def _load_baselines() -> None:
 
 
 register_condition(Condition("agsa", "AGSA (paper §3.5): value gate, r_g = I + lambda sum r_psi, r_pi = -1/0"))
+
+SELECTIVE_OVERRIDES: dict[str, Any] = {
+    "failure_as_takeover": True,
+    "gating": {
+        "eval_centred": True,
+        "missed_takeover_penalty": 1.0,
+        "epsilon_start": 0.3,
+        "epsilon_end": 0.05,
+        "epsilon_decay_steps": 5000,
+    },
+}
+"""``agsa-selective``: AGSA with the options that, measured, make its gate selective and give its learner
+something to learn from (BENCHMARKS.md, "AGSA learns to drive"; none is in the paper):
+- an unneeded takeover costs the gate -1 (I(s_t) centred to {-1, +1}): with I in {0, 1} a takeover
+  never costs anything and the gate asks at every step it may;
+- a failure of the learner on a step the gate left to it (a crash, leaving the road: a needed takeover
+  missed) costs the gate -1: otherwise a gate whose takeovers cost prefers the crash;
+- the same failure gives the learner r_pi = -1 (failure_as_takeover): otherwise a crash is its best outcome;
+- the gate explores its own action epsilon-greedily, 0.3 decaying to a floor of 0.05 over 5,000 env steps
+  (a centred gate that stopped asking never learns where asking pays); an exploratory takeover gives the
+  learner no -1 (a coin flip says nothing about its action)."""
+
+register_condition(
+    Condition(
+        "agsa-selective",
+        "AGSA + centred I, missed-takeover and failure penalties, gate exploration (not in the paper; measured)",
+        overrides=SELECTIVE_OVERRIDES,
+    )
+)
 register_condition(
     Condition(
         "agsa-no-pref",
