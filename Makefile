@@ -14,13 +14,16 @@ $(STAMP): requirements.txt
 	@test -x $(VPY) || $(PY) -m venv $(VENV) || python3 -m venv $(VENV)
 	$(VPY) -m pip install -q --upgrade pip
 	$(VPY) -m pip install -q -r requirements.txt
+	@bash scripts/sysdeps.sh --python $(VPY)
 	@touch $(STAMP)
 
-# System libraries Qt's offscreen platform and SDL need; installed only when missing (Debian).
+# System libraries Qt's platforms (offscreen, xcb, wayland; derived with ldd once PySide6 is
+# installed) and SDL need, and Xvfb for the real-display test; installed only when missing (Debian).
 sysdeps:
-	@bash scripts/sysdeps.sh
+	@bash scripts/sysdeps.sh $(if $(wildcard $(VPY)),--python $(VPY)) --test
 
 run: $(STAMP)
+	@bash scripts/sysdeps.sh --python $(VPY)
 	@if [ -n "$$DISPLAY$$WAYLAND_DISPLAY" ]; then \
 		env -u QT_QPA_PLATFORM $(VPY) main.py app; \
 	else \
@@ -32,11 +35,13 @@ demo: $(STAMP)
 	$(VPY) main.py demo
 
 test: $(STAMP)
+	@bash scripts/sysdeps.sh --python $(VPY) --test
 	$(VPY) -m ruff check agsa app main.py tests
 	$(VENV)/bin/lint-imports
 	$(VPY) -m pytest
 
 test-fast: $(STAMP)
+	@bash scripts/sysdeps.sh --python $(VPY) --test
 	$(VPY) -m pytest -m "not slow"
 
 lint: $(STAMP)

@@ -41,6 +41,12 @@ def build(args: argparse.Namespace):
     torch.set_num_threads(1)
     from PySide6.QtWidgets import QApplication
 
+    if QApplication.instance() is None:
+        # Qt aborts the process (SIGABRT) when no platform plugin loads; say why in one line instead.
+        from app.ui.qt_platform import check_platform
+
+        check_platform()
+
     from app.core.storage import DEFAULT_DB, StudyStore
     from app.ui import theme
     from app.ui.main_window import MainWindow
