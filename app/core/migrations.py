@@ -221,7 +221,20 @@ ALTER TABLE steps ADD COLUMN input_age_ms REAL;   -- step time minus that input'
 ALTER TABLE steps ADD COLUMN speedup      REAL;   -- simulation speed-up factor in force
 """
 
-MIGRATIONS: list[str] = [MIGRATION_1, MIGRATION_2]
+MIGRATION_3 = """
+-- One live process owns a session (app.core.lease): who holds it and its last sign of life.
+ALTER TABLE sessions ADD COLUMN owner         TEXT;   -- host:pid:token of the holder; NULL = nobody
+ALTER TABLE sessions ADD COLUMN owner_host    TEXT;
+ALTER TABLE sessions ADD COLUMN owner_pid     INTEGER;
+ALTER TABLE sessions ADD COLUMN owner_since_utc TEXT;
+ALTER TABLE sessions ADD COLUMN heartbeat_unix REAL;  -- unix seconds of the holder's last heartbeat
+-- An export is recorded when it starts (status 'partial', out_path = its hidden temporary folder),
+-- so a killed export's folder is known to withdrawal and cleaned by the next export.
+ALTER TABLE exports ADD COLUMN status TEXT NOT NULL DEFAULT 'complete';   -- partial | complete | cleaned
+ALTER TABLE withdrawals ADD COLUMN partial_exports TEXT NOT NULL DEFAULT '[]';  -- JSON: leftovers not removed
+"""
+
+MIGRATIONS: list[str] = [MIGRATION_1, MIGRATION_2, MIGRATION_3]
 """MIGRATIONS[i] upgrades schema version i to i + 1."""
 
 SCHEMA_VERSION = len(MIGRATIONS)

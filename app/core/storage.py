@@ -38,6 +38,7 @@ from pathlib import Path
 from typing import Any
 
 from agsa.errors import UserError
+from app.core import lease
 from app.core.migrations import MIGRATIONS, SCHEMA_VERSION
 from app.core.questionnaires import Answer
 
@@ -109,6 +110,10 @@ class StudyStore:
         self.max_commit_lag_s: float = 0.0
         """Largest age of a step at the moment it was committed (for the benchmark)."""
         self.own_sessions: set[int] = set()
+        self.owner = lease.new_owner(self)
+        """This store's lease owner id (app.core.lease): one live process owns a session."""
+        self._leases: set[int] = set()
+        self._next_beat = time.monotonic() + lease.HEARTBEAT_S
         self._closed = False
         self._stop = threading.Event()
         self._flusher = threading.Thread(target=self._flush_loop, name="study-store-flusher", daemon=True)
@@ -139,8 +144,12 @@ class StudyStore:
         self._flusher.join(timeout=5.0)
         with self._lock:
             self._flush_locked()
+            if self._leases:  # a cleanly closed process leaves its sessions resumable at once
+                self._conn.execute("UPDATE sessions SET owner = NULL, heartbeat_unix = NULL WHERE owner = ?",
+                                   (self.owner,))
             self._conn.close()
             self._closed = True
+        lease.forget_owner(self.owner)
 
     def __enter__(self) -> StudyStore:
         return self
@@ -238,25 +247,70 @@ class StudyStore:
         row = self.query_one("SELECT COALESCE(MAX(session_number), 0) AS n FROM sessions WHERE participant_id = ?",
                              (participant_id,))
         number = int(row["n"]) + 1 if row else 1
+        now = utc_now()
         sid = self._write(
             "INSERT INTO sessions (participant_id, session_number, protocol_name, protocol_version, protocol_sha256,"
-            " protocol_text, app_version, operator, started_utc, anchor_mono, pid)"
-            " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            " protocol_text, app_version, operator, started_utc, anchor_mono, pid, owner, owner_host, owner_pid,"
+            " owner_since_utc, heartbeat_unix) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
             (participant_id, number, protocol_name, protocol_version, protocol_sha256, protocol_text, app_version,
-             operator, utc_now(), time.monotonic(), os.getpid()),
+             operator, now, time.monotonic(), os.getpid(), self.owner, lease.HOST, os.getpid(), now, time.time()),
         )
         self.own_sessions.add(sid)
+        self._leases.add(sid)
         return sid
 
     def claim_session(self, session_id: int) -> None:
-        """Mark a session (e.g. one being resumed) as run by this process."""
-        self._write("UPDATE sessions SET pid = ?, status = 'running' WHERE session_id = ?", (os.getpid(), session_id))
+        """Take the session's lease (resuming it); refused while another live process holds it."""
+        with self._lock:
+            self._flush_locked()
+            self._conn.execute("BEGIN IMMEDIATE")  # read and take the lease in one write transaction
+            try:
+                row = self._conn.execute("SELECT * FROM sessions WHERE session_id = ?", (session_id,)).fetchone()
+                if row is None:
+                    raise UserError(f"no session {session_id} in {self.path}")
+                row = dict(row)
+                if row["owner"] not in (None, self.owner) and lease.owner_alive(row):
+                    raise UserError(f"session {session_id} of {row['participant_id']} is in use by "
+                                    f"{lease.describe(row)}; close it there first")
+                self._conn.execute(
+                    "UPDATE sessions SET pid = ?, status = 'running', owner = ?, owner_host = ?, owner_pid = ?,"
+                    " owner_since_utc = ?, heartbeat_unix = ? WHERE session_id = ?",
+                    (os.getpid(), self.owner, lease.HOST, os.getpid(), utc_now(), time.time(), session_id))
+                self._conn.execute("COMMIT")
+            except BaseException:
+                self._conn.execute("ROLLBACK")
+                raise
         self.own_sessions.add(session_id)
+        self._leases.add(session_id)
+
+    def release_session(self, session_id: int) -> None:
+        """Give up this store's lease of a session (ended, or left interrupted for resuming)."""
+        if session_id in self._leases:
+            self._write("UPDATE sessions SET owner = NULL, heartbeat_unix = NULL WHERE session_id = ? AND owner = ?",
+                        (session_id, self.owner))
+            self._leases.discard(session_id)
+
+    def session_in_use(self, row: dict[str, Any]) -> str | None:
+        """'pid .. on host .. since ..' when another live process holds the session, else None."""
+        if row.get("owner") in (None, self.owner) or not lease.owner_alive(row):
+            return None
+        return lease.describe(row)
+
+    def _heartbeat_locked(self) -> None:
+        if not self._leases:
+            return
+        cur = self._conn.execute("UPDATE sessions SET heartbeat_unix = ? WHERE owner = ?", (time.time(), self.owner))
+        if cur.rowcount < len(self._leases):
+            held = {r[0] for r in self._conn.execute("SELECT session_id FROM sessions WHERE owner = ?", (self.owner,))}
+            for sid in sorted(self._leases - held):
+                log.error("session %d was taken over by another process; this process no longer owns it", sid)
+            self._leases &= held
 
     def set_session_state(self, session_id: int, state: str, status: str | None = None) -> None:
         """Record the state machine's state (and optionally the status; 'interrupted' makes it resumable here)."""
         if status == "interrupted":
             self.own_sessions.discard(session_id)  # left by this process: list it for resuming
+            self.release_session(session_id)
         if status is None:
             self._write("UPDATE sessions SET state = ? WHERE session_id = ?", (state, session_id))
         else:
@@ -266,6 +320,7 @@ class StudyStore:
         self._write("UPDATE sessions SET status = ?, ended_utc = ? WHERE session_id = ?",
                     (status, utc_now(), session_id))
         self.own_sessions.discard(session_id)
+        self.release_session(session_id)
 
     def session(self, session_id: int) -> dict[str, Any] | None:
         return self.query_one("SELECT * FROM sessions WHERE session_id = ?", (session_id,))
@@ -276,10 +331,17 @@ class StudyStore:
         return self.query("SELECT * FROM sessions WHERE participant_id = ? ORDER BY session_id", (participant_id,))
 
     def interrupted_sessions(self) -> list[dict[str, Any]]:
-        """Sessions left running or paused by a process that is gone (crash, kill, power cut)."""
+        """Sessions left running or paused by a process that is gone (crash, kill, power cut).
+
+        Each row's ``in_use_by`` names another live process that still holds the session (it cannot
+        be resumed until that one closes it), or is None.
+        """
         rows = self.query("SELECT * FROM sessions WHERE status IN ('running', 'paused', 'interrupted')"
                           " ORDER BY session_id")
-        return [r for r in rows if r["session_id"] not in self.own_sessions]
+        rows = [r for r in rows if r["session_id"] not in self.own_sessions]
+        for r in rows:
+            r["in_use_by"] = self.session_in_use(r)
+        return rows
 
     # -- consent --------------------------------------------------------------------
     def record_consent(self, session_id: int, text_version: str, text_sha256: str, agreed: bool,
@@ -390,6 +452,12 @@ class StudyStore:
                         self._flush_locked()
                     except sqlite3.Error:
                         log.exception("background flush of steps failed; will retry")
+                if time.monotonic() >= self._next_beat:
+                    self._next_beat = time.monotonic() + lease.HEARTBEAT_S
+                    try:
+                        self._heartbeat_locked()
+                    except sqlite3.Error:
+                        log.exception("session heartbeat failed; will retry")
 
     def steps(self, block_id: int) -> list[dict[str, Any]]:
         return self.query("SELECT * FROM steps WHERE block_id = ? ORDER BY env_step", (block_id,))

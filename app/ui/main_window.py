@@ -190,8 +190,12 @@ class MainWindow(QMainWindow):
                 "(its exact text is stored in the database)."
             )
             return
-        backend = SessionBackend(self.store, proto, row["participant_id"], row.get("operator") or "",
-                                 seed=self.seed, session_id=session_id, env_factory=self.env_for)
+        try:
+            backend = SessionBackend(self.store, proto, row["participant_id"], row.get("operator") or "",
+                                     seed=self.seed, session_id=session_id, env_factory=self.env_for)
+        except UserError as exc:  # e.g. another live process owns the session
+            self.start_screen.error.setText(str(exc))
+            return
         self._run(backend)
 
     def _run(self, backend: SessionBackend) -> None:

@@ -175,6 +175,7 @@ class StartScreen(QWidget):
             item = QListWidgetItem(
                 f"{s['participant_id']} · session {s['session_number']} · {s['protocol_name']} · "
                 f"{s.get('state') or ''} · started {str(s['started_utc'])[:16]}"
+                + (f" · in use by {s['in_use_by']}" if s.get("in_use_by") else "")
             )
             item.setData(Qt.UserRole, s["session_id"])
             self.interrupted.addItem(item)
