@@ -21,6 +21,7 @@ import importlib
 import logging
 import os
 import sys
+from typing import NoReturn
 
 # subcommand -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -35,10 +36,18 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """A flag error is one line naming the flag (no usage block), exit 2, like every user error."""
+
+    def error(self, message: str) -> NoReturn:
+        print(f"error: {message[:300]}", file=sys.stderr)
+        sys.exit(2)
+
+
 def build_parser(selected: str | None) -> tuple[argparse.ArgumentParser, dict[str, object]]:
     """All subcommands are listed, but only the `selected` one's module is imported: the
     modules pull in torch, MetaDrive and Qt, which `main.py export` should not wait for."""
-    parser = argparse.ArgumentParser(prog="main.py", description=__doc__.split("\n\n")[0])
+    parser = OneLineParser(prog="main.py", description=__doc__.split("\n\n")[0])
     parser.add_argument("--offscreen", action="store_true", help="run Qt/SDL without a screen")
     parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
     sub = parser.add_subparsers(dest="command")

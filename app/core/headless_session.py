@@ -24,7 +24,7 @@ from __future__ import annotations
 import hashlib
 import logging
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -181,8 +181,7 @@ def run_session(store: StudyStore, protocol: Protocol, env: Any, participant: An
         session = StudySession.new(store, protocol, participant_id, app_version(), operator="headless")
         store.add_note("simulated participant; questionnaire answers are simulated (headless_session)",
                        session_id=session.session_id, kind="event", author="app")
-    overrides = {"condition": opts.block_steps, "practice": opts.practice_steps}
-    session.plans[:] = [replace(p, env_steps=overrides[p.kind]) if overrides[p.kind] else p for p in session.plans]
+    session.set_budgets(opts.block_steps, opts.practice_steps)
     rng = np.random.default_rng([opts.seed, session.session_id])
     outcome: dict[str, float] = {}
     while session.state not in (SessionState.COMPLETED, SessionState.DECLINED, SessionState.ABORTED):

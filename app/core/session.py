@@ -157,6 +157,23 @@ class StudySession:
         plans += [BlockPlan(i + 1, "condition", c, b.env_steps) for i, c in enumerate(self.order)]
         return plans
 
+    def set_budgets(self, condition_steps: int | None = None, practice_steps: int | None = None) -> None:
+        """Override the step budgets of the blocks not started yet (None keeps the protocol's).
+
+        ``practice_steps = 0`` means no practice: a practice block not yet run is dropped.
+        """
+        if condition_steps is not None and condition_steps < 1:
+            raise UserError(f"a condition block needs at least 1 step, got {condition_steps}")
+        if practice_steps is not None and practice_steps < 0:
+            raise UserError(f"the practice length must be >= 0, got {practice_steps}")
+        todo = []
+        for p in self.plans[self._pos:]:
+            n = condition_steps if p.kind == "condition" else practice_steps
+            if p.kind == "practice" and n == 0:
+                continue
+            todo.append(p if n is None else replace(p, env_steps=int(n)))
+        self.plans[self._pos:] = todo
+
     def _restore(self, row: dict[str, Any]) -> None:
         consents = [c for c in self.store.consents(self.session_id) if c["agreed"]]
         blocks = self.store.blocks(self.session_id)

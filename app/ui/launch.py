@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 
 from agsa.errors import UserError
+from app.core import cli_args
 
 log = logging.getLogger("app.ui.launch")
 
@@ -24,13 +25,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--participant", default=None,
                    help="sim:<profile> lets a simulated participant drive a whole session through the screens")
     p.add_argument("--participant-id", default=None, help="with --participant: the ID to register")
-    p.add_argument("--block-steps", type=int, default=None, help="override every condition block's length")
-    p.add_argument("--practice-steps", type=int, default=None, help="override the practice block's length")
-    p.add_argument("--control-hz", type=float, default=None, help="override the wall-clock control rate")
+    p.add_argument("--block-steps", type=cli_args.block_steps, default=None, help="override every condition block's length")
+    p.add_argument("--practice-steps", type=cli_args.practice_steps, default=None, help="override the practice block's length")
+    p.add_argument("--control-hz", type=cli_args.float_in(0.0, 100.0, lo_open=True), default=None, help="override the wall-clock control rate")
     p.add_argument("--no-training", action="store_true", help="do not train during blocks (demos)")
     p.add_argument("--fullscreen", action="store_true", help="start full screen (F11 toggles)")
     p.add_argument("--dashboard", action="store_true", help="open the operator dashboard window at start")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=cli_args.seed, default=0)
 
 
 def build(args: argparse.Namespace):

@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from agsa.errors import UserError
 from app.core import report_data as rd
 from app.core.export import export, read_tsv
 from app.core.headless_session import HeadlessOptions, SessionStopped, run_session
@@ -95,3 +96,19 @@ def test_killed_block_resumes_from_its_last_checkpoint(tmp_path: Path, pilot) ->
         export(store, out)
         blk = read_tsv(out / "sub-P001/ses-1/beh/sub-P001_ses-1_blocks.tsv")
         assert [b["attempt"] for b in blk if b["block_index"] == str(first["block_index"])] == ["1", "2"]
+
+
+def test_practice_steps_0_means_no_practice_block(tmp_path: Path, pilot) -> None:
+    """0 means 0 (issue 12, item 2): no practice block, not 'not given' (the protocol's 600 steps)."""
+    env = ChainEnv(length=8, danger=(5,), seed=0)
+    o = HeadlessOptions(checkpoint_dir=tmp_path / "ckpt", block_steps=20, practice_steps=0, test_episodes=0)
+    with StudyStore(tmp_path / "s.sqlite") as store:
+        s = run_session(store, pilot, env, ChainParticipant(env, seed=0), o, participant_id="P001",
+                        evaluator=chain_evaluator)
+        assert s.state == SessionState.COMPLETED
+        blocks = store.blocks(s.session_id)
+        assert [b["kind"] for b in blocks] == ["condition", "condition"]
+        assert all(b["env_steps_budget"] == 20 for b in blocks)
+        assert store.query("SELECT COUNT(*) AS n FROM evaluations")[0]["n"] == 0
+        with pytest.raises(UserError, match="at least 1 step"):
+            s.set_budgets(condition_steps=0)

@@ -40,6 +40,7 @@ from pathlib import Path
 from typing import Any
 
 from agsa.errors import UserError
+from app.core import cli_args
 
 log = logging.getLogger("app.benchmark")
 MAIN = Path(__file__).resolve().parents[3] / "main.py"
@@ -80,15 +81,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--conditions", required=True, help="comma-separated condition names, e.g. agsa,pvp,rlif")
     p.add_argument("--participants", default="expert-medium", help="comma-separated simulated participant profiles")
     p.add_argument("--seeds", default="0,1,2", help="comma-separated seeds (one run per seed)")
-    p.add_argument("--env-steps", type=int, required=True, help="environment steps per run (paper: 20000)")
-    p.add_argument("--test-episodes", type=int, default=None, help="test episodes per run (default: the protocol's)")
-    p.add_argument("--eval-every", type=int, default=None, help="env steps between learning-curve evaluations")
-    p.add_argument("--eval-episodes", type=int, default=None, help="test episodes per learning-curve evaluation")
-    p.add_argument("--checkpoint-every", type=int, default=None,
+    p.add_argument("--env-steps", type=cli_args.block_steps, required=True, help="environment steps per run (paper: 20000)")
+    p.add_argument("--test-episodes", type=cli_args.episodes, default=None, help="test episodes per run (default: the protocol's)")
+    p.add_argument("--eval-every", type=cli_args.steps_or_zero, default=None, help="env steps between learning-curve evaluations")
+    p.add_argument("--eval-episodes", type=cli_args.episodes, default=None, help="test episodes per learning-curve evaluation")
+    p.add_argument("--checkpoint-every", type=cli_args.steps_or_zero, default=None,
                    help="env steps between cell checkpoints; an interrupted cell then resumes from its checkpoint.pt")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="AGSAConfig override passed to every cell's simulate, e.g. updates_per_step=0.5 (repeatable)")
-    p.add_argument("--jobs", type=int, default=None, help="parallel runs (default: the cores available)")
+    p.add_argument("--jobs", type=cli_args.int_in(1, 256), default=None, help="parallel runs (default: the cores available)")
     p.add_argument("--out", required=True, type=Path, help="output folder (resumable)")
     p.add_argument("--dry-run", action="store_true", help="list the cells and their state, run nothing")
 
@@ -133,7 +134,10 @@ def parse_grid(args: argparse.Namespace) -> list[Cell]:
     try:
         seeds = [int(s) for s in _split(args.seeds, "seeds")]
     except ValueError:
-        raise UserError(f"--seeds must be comma-separated integers, got '{args.seeds}'") from None
+        raise UserError(f"--seeds must be comma-separated integers, got '{cli_args.shorten(args.seeds)}'") from None
+    bad_seeds = [s for s in seeds if not 0 <= s <= cli_args.MAX_SEED]
+    if bad_seeds:
+        raise UserError(f"--seeds must be from 0 to {cli_args.MAX_SEED}, got {bad_seeds[0]}")
     if args.env_steps < 1:
         raise UserError(f"--env-steps must be at least 1, got {args.env_steps}")
     # Seed-major: an interrupted grid has every condition at the first seed before any second seed.

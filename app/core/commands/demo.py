@@ -14,14 +14,15 @@ from dataclasses import replace
 from pathlib import Path
 
 from agsa.config import RunConfig
+from app.core import cli_args
 
 DEFAULT_ROOT = Path("data/runs")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--participant", default="expert-medium", help="simulated participant profile")
-    p.add_argument("--env-steps", type=int, default=None, help=f"env steps (default {RunConfig().demo_env_steps})")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--env-steps", type=cli_args.block_steps, default=None, help=f"env steps (default {RunConfig().demo_env_steps})")
+    p.add_argument("--seed", type=cli_args.seed, default=0)
     p.add_argument("--out", type=Path, default=None, help="output folder (default data/runs/demo-<timestamp>)")
     p.add_argument("--protocol", type=Path, default=Path("study_protocols/agsa_paper.toml"),
                    help="protocol whose maps are used")

@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from agsa.errors import UserError
+from app.core import cli_args
 from app.core.report import write_report
 from app.core.storage import DEFAULT_DB, StudyStore
 
@@ -13,8 +14,8 @@ from app.core.storage import DEFAULT_DB, StudyStore
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--db", type=Path, default=DEFAULT_DB, help=f"study database (default {DEFAULT_DB})")
     parser.add_argument("--out", type=Path, required=True, help="new (or empty) folder for index.html and PNGs")
-    parser.add_argument("--block", type=int, help="block id of the trajectory for the gating-tendency plot")
-    parser.add_argument("--episode", type=int, help="episode of that block (default: the last with a takeover)")
+    parser.add_argument("--block", type=cli_args.row_id, help="block id of the trajectory for the gating-tendency plot")
+    parser.add_argument("--episode", type=cli_args.int_in(0, cli_args.MAX_ID), help="episode of that block (default: the last with a takeover)")
 
 
 def run(args: argparse.Namespace) -> int:

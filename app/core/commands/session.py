@@ -15,6 +15,7 @@ import argparse
 from pathlib import Path
 
 from agsa.errors import UserError
+from app.core import cli_args
 from app.core.headless_session import HeadlessOptions, run_session
 from app.core.protocol import load_protocol
 from app.core.session import StudySession
@@ -25,12 +26,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--db", type=Path, default=DEFAULT_DB, help=f"study database (default {DEFAULT_DB})")
     parser.add_argument("--protocol", type=Path, default=Path("study_protocols/pilot.toml"), help="protocol file")
     parser.add_argument("--participant-id", help="pseudonymous ID of a new participant (e.g. P001)")
-    parser.add_argument("--resume", type=int, metavar="SESSION_ID", help="continue this interrupted session")
+    parser.add_argument("--resume", type=cli_args.row_id, metavar="SESSION_ID", help="continue this interrupted session")
     parser.add_argument("--profile", default="expert-medium", help="simulated participant profile")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--block-steps", type=int, help="override the protocol's env steps per block")
-    parser.add_argument("--practice-steps", type=int, help="override the practice length")
-    parser.add_argument("--test-episodes", type=int, help="override the held-out evaluation episodes per block")
+    parser.add_argument("--seed", type=cli_args.seed, default=0, help=f"0..{cli_args.MAX_SEED}")
+    parser.add_argument("--block-steps", type=cli_args.block_steps, help="override the protocol's env steps per block (>= 1)")
+    parser.add_argument("--practice-steps", type=cli_args.practice_steps, help="override the practice length (0 = no practice)")
+    parser.add_argument("--test-episodes", type=cli_args.episodes, help="override the held-out evaluation episodes per block (0 = none)")
     parser.add_argument("--checkpoints", type=Path, help="checkpoint folder (default: beside the database)")
 
 
@@ -57,7 +58,9 @@ def run(args: argparse.Namespace) -> int:
                             participant_id=args.participant_id, session=session)
         finally:
             env.close()
-        blocks = [b for b in store.blocks(s.session_id) if b["kind"] == "condition"]
+        # One entry per condition block: interrupted attempts of a resumed block are not extra conditions.
+        done = {b["block_index"]: b["condition"] for b in store.blocks(s.session_id)
+                if b["kind"] == "condition" and b["status"] == "completed"}
     print(f"session {s.session_id} of {s.participant_id}: {s.state.value}; conditions "
-          f"{', '.join(b['condition'] for b in blocks)}; database {args.db}")
+          f"{', '.join(done[i] for i in sorted(done))}; database {args.db}")
     return 0

@@ -23,6 +23,7 @@ from typing import Any
 from agsa.conditions import condition_names, get_condition
 from agsa.config import AGSAConfig, EnvConfig, RunConfig
 from agsa.errors import UserError
+from app.core import cli_args
 
 log = logging.getLogger("app.simulate")
 DEFAULT_PROTOCOL = Path("study_protocols/agsa_paper.toml")
@@ -32,14 +33,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--protocol", type=Path, default=DEFAULT_PROTOCOL, help=f"study protocol TOML (default {DEFAULT_PROTOCOL})")
     p.add_argument("--condition", default="agsa", help="condition name (protocol or registry), default agsa")
     p.add_argument("--participant", default="expert-medium", help="simulated participant profile")
-    p.add_argument("--env-steps", type=int, required=True, help="environment steps of training")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--env-steps", type=cli_args.block_steps, required=True, help="environment steps of training")
+    p.add_argument("--seed", type=cli_args.seed, default=0, help=f"0..{cli_args.MAX_SEED}")
     p.add_argument("--out", type=Path, required=True, help="output folder (created)")
-    p.add_argument("--eval-every", type=int, default=None, help="env steps between test evaluations")
-    p.add_argument("--eval-episodes", type=int, default=None, help="test episodes per intermediate evaluation")
-    p.add_argument("--test-episodes", type=int, default=None,
+    p.add_argument("--eval-every", type=cli_args.steps_or_zero, default=None, help="env steps between test evaluations")
+    p.add_argument("--eval-episodes", type=cli_args.episodes, default=None, help="test episodes per intermediate evaluation")
+    p.add_argument("--test-episodes", type=cli_args.episodes, default=None,
                    help="test episodes of the final evaluation and of the participant alone")
-    p.add_argument("--checkpoint-every", type=int, default=None, help="env steps between checkpoints")
+    p.add_argument("--checkpoint-every", type=cli_args.steps_or_zero, default=None, help="env steps between checkpoints")
     p.add_argument("--resume", type=Path, default=None, help="continue from this checkpoint.pt")
     p.add_argument(
         "--participant-alone-cache",
