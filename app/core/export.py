@@ -27,8 +27,9 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
-from collections.abc import Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
@@ -62,7 +63,8 @@ def fmt(v: Any) -> str:
     return str(v).replace("\\", "\\\\").replace("\t", "\\t").replace("\n", "\\n").replace("\r", "\\r")
 
 
-def write_tsv(path: Path, spec: Sequence[ColumnSpec], rows: Sequence[dict[str, Any]]) -> None:
+def write_tsv(path: Path, spec: Sequence[ColumnSpec], rows: Iterable[dict[str, Any]]) -> None:
+    """Write a TSV and its JSON sidecar; ``rows`` may be a generator (streamed, never held in memory)."""
     names = [c.name for c in spec]
     with path.open("w", encoding="utf-8", newline="\n") as f:
         f.write("\t".join(names) + "\n")
@@ -95,7 +97,7 @@ class _Writer:
         self.root = root
         self.files = 0
 
-    def tsv(self, rel: str, table: str, rows: Sequence[dict[str, Any]]) -> None:
+    def tsv(self, rel: str, table: str, rows: Iterable[dict[str, Any]]) -> None:
         path = self.root / rel
         path.parent.mkdir(parents=True, exist_ok=True)
         write_tsv(path, COLUMNS[table], rows)
@@ -117,14 +119,12 @@ class _Writer:
         for b in blocks:
             block_rows.append({**b, "started_utc": b["started_utc"], "ended_utc": b["ended_utc"]})
         self.tsv(f"{base}_blocks.tsv", "blocks", block_rows)
-        steps, takeovers, feedback, episodes, evals = [], [], [], [], []
+        # Steps are streamed block by block, a chunk at a time (a 1.5 M-step study must not be held in memory).
+        self.tsv(f"{base}_steps.tsv", "steps", self._steps(blocks))
+        takeovers, feedback, episodes, evals = [], [], [], []
         for b in blocks:
             bid, a_utc, a_mono = b["block_id"], b["anchor_utc"], b["anchor_mono"]
-            ident = {"block_id": bid, "block_index": b["block_index"], "attempt": b["attempt"],
-                     "condition": b["condition"], "kind": b["kind"]}
-            for r in self.store.steps(bid):
-                steps.append({**ident, **r, "onset_s": _onset(a_mono, r["t_mono"]),
-                              "t_utc": _utc(a_utc, a_mono, r["t_mono"])})
+            ident = _ident(b)
             for r in self.store.takeovers(bid):
                 takeovers.append({**ident, **r, "alert_onset_s": _onset(a_mono, r["alert_t_mono"]),
                                   "alert_utc": _utc(a_utc, a_mono, r["alert_t_mono"]),
@@ -139,7 +139,6 @@ class _Writer:
                 episodes.append({**ident, **r, "return": r["return_"], "onset_s": _onset(a_mono, r["t_mono"])})
             for r in self.store.query("SELECT * FROM evaluations WHERE block_id = ? ORDER BY evaluation_id", (bid,)):
                 evals.append({**ident, **r})
-        self.tsv(f"{base}_steps.tsv", "steps", steps)
         self.tsv(f"{base}_takeovers.tsv", "takeovers", takeovers)
         self.tsv(f"{base}_feedback.tsv", "feedback", feedback)
         self.tsv(f"{base}_episodes.tsv", "episodes", episodes)
@@ -158,6 +157,64 @@ class _Writer:
         self.json(f"{base}_session.json", {k: v for k, v in ses.items() if k not in ("protocol_text", "pid")})
 
 
+    def _steps(self, blocks: list[dict[str, Any]]) -> Iterator[dict[str, Any]]:
+        for b in blocks:
+            ident, a_utc, a_mono = _ident(b), b["anchor_utc"], b["anchor_mono"]
+            for r in self.store.iter_steps(b["block_id"]):
+                yield {**ident, **r, "onset_s": _onset(a_mono, r["t_mono"]), "t_utc": _utc(a_utc, a_mono, r["t_mono"])}
+
+
+def _ident(b: dict[str, Any]) -> dict[str, Any]:
+    """The block's identifiers, repeated on every row (long format)."""
+    return {"block_id": b["block_id"], "block_index": b["block_index"], "attempt": b["attempt"],
+            "condition": b["condition"], "kind": b["kind"]}
+
+
+_PARTIAL_RE = re.compile(r"^\.(?P<name>.+)\.partial-(?P<pid>\d+)$")
+"""Hidden folder of an export being written: ``.<target name>.partial-<pid>``."""
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def partial_owner_alive(path: Path) -> bool:
+    """Is the process that writes this partial export folder still running (on this host)?"""
+    m = _PARTIAL_RE.match(path.name)
+    return bool(m) and _pid_alive(int(m.group("pid")))
+
+
+def clean_stale_partials(store: StudyStore, parent: Path) -> list[Path]:
+    """Remove partial export folders in ``parent`` whose writer died (kill -9, power cut); return them.
+
+    Only folders named like ours whose owner pid is gone are touched; their records in this
+    database (status 'partial') are marked 'cleaned'.
+    """
+    removed: list[Path] = []
+    try:
+        entries = list(parent.iterdir())
+    except OSError:
+        return removed
+    recorded = {str(r["out_path"]): r["export_id"] for r in store.query(
+        "SELECT export_id, out_path FROM exports WHERE status = 'partial'")}
+    for p in entries:
+        if not _PARTIAL_RE.match(p.name) or not p.is_dir() or p.is_symlink() or partial_owner_alive(p):
+            continue
+        shutil.rmtree(p, ignore_errors=True)
+        if not p.exists():
+            removed.append(p)
+            eid = recorded.get(str(p.resolve()))
+            if eid is not None:
+                store.finish_export(eid, None, "cleaned")
+    return removed
+
+
 def _target_free(out: Path) -> None:
     if out.exists():
         raise UserError(f"export target {out} already exists; exports never overwrite, choose a new folder")
@@ -169,13 +226,26 @@ def export(store: StudyStore, out: str | Path, participant_id: str | None = None
     _target_free(out)
     if not out.parent.exists():
         raise UserError(f"folder {out.parent} does not exist; create it first")
+    if not out.parent.is_dir():
+        raise UserError(f"{out.parent} is a file, not a folder; choose another export target")
+    if not os.access(out.parent, os.W_OK | os.X_OK):
+        raise UserError(f"cannot write into {out.parent} (permission denied); choose another export target")
     if participant_id is not None and store.participant(participant_id) is None:
         tomb = store.tombstone(participant_id)
         raise UserError(f"participant {participant_id} " + ("withdrew; nothing to export" if tomb else "not found"))
     parts = [p for p in store.participants() if participant_id in (None, p["participant_id"])]
+    ids = [p["participant_id"] for p in parts]
+    scope = "participant" if participant_id else "study"
+    clean_stale_partials(store, out.parent)
     tmp = out.parent / f".{out.name}.partial-{os.getpid()}"
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir()
+    # Recorded before the first byte is written: a killed export's folder is known to withdrawal.
+    eid = store.record_export(tmp.resolve(), scope, ids, app_version(), status="partial")
+    try:
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir()
+    except OSError as exc:
+        store.forget_export(eid)
+        raise UserError(f"cannot write the export into {out.parent}: {exc.strerror or exc}") from None
     try:
         w = _Writer(store, tmp)
         sessions = {p["participant_id"]: store.sessions(p["participant_id"]) for p in parts}
@@ -211,11 +281,13 @@ def export(store: StudyStore, out: str | Path, participant_id: str | None = None
                 w.session(p["participant_id"], ses)
         _target_free(out)  # someone may have created it meanwhile
         os.rename(tmp, out)
-    except BaseException:
+    except BaseException as exc:
         shutil.rmtree(tmp, ignore_errors=True)
+        store.forget_export(eid)
+        if isinstance(exc, OSError):
+            raise UserError(f"export to {out} failed, nothing was kept: {exc.strerror or exc}") from None
         raise
-    ids = [p["participant_id"] for p in parts]
-    eid = store.record_export(out.resolve(), "participant" if participant_id else "study", ids, app_version())
+    store.finish_export(eid, out.resolve())
     return ExportResult(out=out, export_id=eid, participants=ids, files=w.files)
 
 

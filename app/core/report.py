@@ -193,9 +193,16 @@ def write_report(store: StudyStore, out: str | Path, block_id: int | None = None
                  episode: int | None = None) -> ReportResult:
     """Write index.html and the PNGs into the new (or empty) folder ``out``."""
     out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise UserError(f"report folder {out} is a file, not a folder; choose a new folder")
     if out.exists() and any(out.iterdir()):
         raise UserError(f"report folder {out} exists and is not empty; choose a new folder")
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / ".write-test").touch()
+        (out / ".write-test").unlink()
+    except OSError as exc:
+        raise UserError(f"cannot write the report folder {out}: {exc.strerror or exc}") from None
     blocks = rd.block_metrics(store)
     conds = sorted({b.condition for b in blocks})
     figures: list[str] = []

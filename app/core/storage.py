@@ -32,7 +32,7 @@ import re
 import sqlite3
 import threading
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -85,25 +85,36 @@ class StudyStore:
     """All reads and writes of the study database go through here."""
 
     def __init__(self, path: str | Path = DEFAULT_DB, flush_interval_s: float = STEP_FLUSH_INTERVAL_S,
-                 synchronous: str = "FULL") -> None:
+                 synchronous: str = "FULL", readonly: bool = False) -> None:
+        """Open (creating it if needed) the study database; ``readonly`` opens an existing one read-only.
+
+        Read-only (``report``) never writes to the file: no journal-mode change, no migration,
+        and a file that is not a study database is refused. ``check_study_file`` makes the same
+        check for commands that write to an existing database (``export``) before they open it.
+        """
         if synchronous not in ("FULL", "NORMAL"):
             raise ValueError(f"synchronous must be FULL or NORMAL, got {synchronous!r}")
         self.path = Path(path)
-        try:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise UserError(f"cannot create the folder of the study database {self.path}: {exc.strerror}") from None
+        self.readonly = readonly
         self.flush_interval_s = float(flush_interval_s)
         self._lock = threading.RLock()
-        try:
-            self._conn = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None, timeout=10.0)
-            self._conn.row_factory = sqlite3.Row
-            self._conn.execute("PRAGMA journal_mode=WAL")
-            self._conn.execute(f"PRAGMA synchronous={synchronous}")  # one of two constants, checked above
-            self._conn.execute("PRAGMA foreign_keys=ON")
-            self._migrate()
-        except sqlite3.DatabaseError as exc:
-            raise UserError(f"cannot open the study database {self.path}: {exc}") from None
+        if readonly:
+            self._conn = self._open_readonly(self.path)
+        else:
+            try:
+                self.path.parent.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                raise UserError(f"cannot create the folder of the study database {self.path}: {exc.strerror}"
+                                ) from None
+            try:
+                self._conn = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None, timeout=10.0)
+                self._conn.row_factory = sqlite3.Row
+                self._conn.execute("PRAGMA journal_mode=WAL")
+                self._conn.execute(f"PRAGMA synchronous={synchronous}")  # one of two constants, checked above
+                self._conn.execute("PRAGMA foreign_keys=ON")
+                self._migrate()
+            except sqlite3.DatabaseError as exc:
+                raise UserError(f"cannot open the study database {self.path}: {exc}") from None
         self._steps: list[tuple[Any, ...]] = []
         self._oldest: float | None = None
         self.last_commit_mono: float = time.monotonic()
@@ -120,6 +131,36 @@ class StudyStore:
         self._flusher.start()
 
     # -- lifecycle ----------------------------------------------------------------
+    _STUDY_TABLES = ("participants", "sessions", "blocks", "steps")
+
+    @classmethod
+    def _open_readonly(cls, path: Path) -> sqlite3.Connection:
+        if not path.is_file():
+            raise UserError(f"no study database at {path} (pass --db PATH)")
+        try:
+            conn = sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True, check_same_thread=False,
+                                   isolation_level=None, timeout=10.0)
+            conn.row_factory = sqlite3.Row
+            version = int(conn.execute("PRAGMA user_version").fetchone()[0])
+            tables = {r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+        except sqlite3.DatabaseError as exc:
+            raise UserError(f"{path} is not a study database ({exc}); nothing was changed") from None
+        missing = [t for t in cls._STUDY_TABLES if t not in tables]
+        if version < 1 or missing:
+            conn.close()
+            raise UserError(f"{path} is not a study database (schema version {version}"
+                            + (f", no {', '.join(missing)} table" if missing else "") + "); nothing was changed")
+        if version > SCHEMA_VERSION:
+            conn.close()
+            raise UserError(f"{path} has schema version {version}, newer than this app's {SCHEMA_VERSION}; "
+                            "update the app")
+        return conn
+
+    @classmethod
+    def check_study_file(cls, path: str | Path) -> None:
+        """Refuse (UserError, nothing written) a path that is not an existing study database."""
+        cls._open_readonly(Path(path)).close()
+
     def _migrate(self) -> None:
         version = int(self._conn.execute("PRAGMA user_version").fetchone()[0])
         if version > SCHEMA_VERSION:
@@ -462,6 +503,18 @@ class StudyStore:
     def steps(self, block_id: int) -> list[dict[str, Any]]:
         return self.query("SELECT * FROM steps WHERE block_id = ? ORDER BY env_step", (block_id,))
 
+    def iter_steps(self, block_id: int, chunk: int = 5_000) -> Iterator[dict[str, Any]]:
+        """A block's steps in env_step order, read ``chunk`` rows at a time (export of long blocks:
+        memory stays flat). Keyset pages, so no cursor stays open across the flusher's commits."""
+        last = -1
+        while True:
+            rows = self.query("SELECT * FROM steps WHERE block_id = ? AND env_step > ? ORDER BY env_step LIMIT ?",
+                              (block_id, last, int(chunk)))
+            yield from rows
+            if len(rows) < chunk:
+                return
+            last = int(rows[-1]["env_step"])
+
     # -- takeovers and episodes (committed at once) ----------------------------------------
     def add_takeover_request(self, block_id: int, requested_step: int, tendency: float | None,
                              t_mono: float | None = None) -> int:
@@ -627,14 +680,16 @@ class StudyStore:
         )
 
     # -- exports and withdrawal -----------------------------------------------------------
-    def record_export(self, out_path: str | Path, scope: str, participant_ids: Iterable[str], app_version: str) -> int:
+    def record_export(self, out_path: str | Path, scope: str, participant_ids: Iterable[str], app_version: str,
+                      status: str = "complete") -> int:
+        """Record an export and the participants it holds (``status`` 'partial' while it is being written)."""
         with self._lock:
             self._flush_locked()
             self._conn.execute("BEGIN")
             try:
                 cur = self._conn.execute(
-                    "INSERT INTO exports (created_utc, out_path, scope, app_version) VALUES (?, ?, ?, ?)",
-                    (utc_now(), str(out_path), scope, app_version),
+                    "INSERT INTO exports (created_utc, out_path, scope, app_version, status) VALUES (?, ?, ?, ?, ?)",
+                    (utc_now(), str(out_path), scope, app_version, status),
                 )
                 eid = int(cur.lastrowid or 0)
                 self._conn.executemany("INSERT OR IGNORE INTO export_participants VALUES (?, ?)",
@@ -644,6 +699,27 @@ class StudyStore:
                 self._conn.execute("ROLLBACK")
                 raise
         return eid
+
+    def finish_export(self, export_id: int, out_path: str | Path | None, status: str = "complete") -> None:
+        """A partial export was renamed into place (``out_path``), or cleaned away (status 'cleaned')."""
+        if out_path is None:
+            self._write("UPDATE exports SET status = ? WHERE export_id = ?", (status, export_id))
+        else:
+            self._write("UPDATE exports SET status = ?, out_path = ? WHERE export_id = ?",
+                        (status, str(out_path), export_id))
+
+    def forget_export(self, export_id: int) -> None:
+        """An export that failed and was removed before it held anything anyone saw."""
+        with self._lock:
+            self._flush_locked()
+            self._conn.execute("BEGIN")
+            try:
+                self._conn.execute("DELETE FROM export_participants WHERE export_id = ?", (export_id,))
+                self._conn.execute("DELETE FROM exports WHERE export_id = ?", (export_id,))
+                self._conn.execute("COMMIT")
+            except BaseException:
+                self._conn.execute("ROLLBACK")
+                raise
 
     def exports(self) -> list[dict[str, Any]]:
         return self.query("SELECT * FROM exports ORDER BY export_id")
@@ -659,6 +735,7 @@ class StudyStore:
         if row:
             row["exports"] = json.loads(row["exports"])
             row["files_deleted"] = json.loads(row["files_deleted"])
+            row["partial_exports"] = json.loads(row.get("partial_exports") or "[]")
         return row
 
     def tombstones(self) -> list[dict[str, Any]]:
@@ -666,4 +743,5 @@ class StudyStore:
         for r in rows:
             r["exports"] = json.loads(r["exports"])
             r["files_deleted"] = json.loads(r["files_deleted"])
+            r["partial_exports"] = json.loads(r.get("partial_exports") or "[]")
         return rows

@@ -49,6 +49,33 @@ _WITHDRAW_SQL = (
 
 
 
+def _partial_exports(store: StudyStore, partials: list[dict[str, Any]], removed: list[str]) -> list[dict[str, Any]]:
+    """Remove killed exports' leftover folders that held the participant; return those that remain.
+
+    A partial export whose writer died is deleted (its path joins ``removed``); one whose writer
+    still runs, or that cannot be deleted, is returned: withdrawal cannot vouch for it, and the
+    tombstone says so.
+    """
+    import shutil
+
+    from app.core.export import partial_owner_alive
+
+    left = []
+    for r in partials:
+        p = Path(r["out_path"])
+        if p.is_dir() and not partial_owner_alive(p):
+            shutil.rmtree(p, ignore_errors=True)
+            if not p.exists():
+                removed.append(str(p))
+        if p.exists():
+            why = "its export is still running" if partial_owner_alive(p) else "it could not be deleted"
+            left.append({**r, "reason": why})
+            log.warning("withdrawal cannot vouch for %s: %s", p, why)
+        else:
+            store.conn.execute("UPDATE exports SET status = 'cleaned' WHERE export_id = ?", (r["export_id"],))
+    return left
+
+
 def withdraw(store: StudyStore, participant_id: str, reason: str = "") -> dict[str, Any]:
     """Delete every row and file of a participant in one transaction; return the tombstone."""
     from app.core.storage import utc_now
@@ -66,7 +93,12 @@ def withdraw(store: StudyStore, participant_id: str, reason: str = "") -> dict[s
             (participant_id, participant_id, participant_id))]
         exports = store.query(
             "SELECT e.export_id, e.out_path, e.created_utc FROM exports e JOIN export_participants ep"
-            " ON ep.export_id = e.export_id WHERE ep.participant_id = ? ORDER BY e.export_id", (participant_id,))
+            " ON ep.export_id = e.export_id WHERE ep.participant_id = ? AND e.status = 'complete'"
+            " ORDER BY e.export_id", (participant_id,))
+        partials = store.query(
+            "SELECT e.export_id, e.out_path, e.created_utc FROM exports e JOIN export_participants ep"
+            " ON ep.export_id = e.export_id WHERE ep.participant_id = ? AND e.status = 'partial'"
+            " ORDER BY e.export_id", (participant_id,))
         number = store.participant(participant_id)["number"]  # type: ignore[index]
         ckpts = [(r["checkpoint_id"],) for r in store.query(_CKPTS, {"pid": participant_id})]
         rows = 0
@@ -96,8 +128,9 @@ def withdraw(store: StudyStore, participant_id: str, reason: str = "") -> dict[s
                     removed.append(f)
             except OSError as exc:
                 log.warning("could not delete %s of withdrawn %s: %s", f, participant_id, exc)
-        store.conn.execute("UPDATE withdrawals SET files_deleted = ? WHERE participant_id = ?",
-                           (json.dumps(removed), participant_id))
+        unvouched = _partial_exports(store, partials, removed)
+        store.conn.execute("UPDATE withdrawals SET files_deleted = ?, partial_exports = ? WHERE participant_id = ?",
+                           (json.dumps(removed), json.dumps(unvouched), participant_id))
     tomb = store.tombstone(participant_id)
     assert tomb is not None
     return tomb

@@ -279,6 +279,14 @@ def run(args: argparse.Namespace) -> int:
             print(f"  {'todo' if c in todo else 'done'}  {c.key}")
         return 0
     _pin_settings(out, settings)
+    # Each cell's folder is claimed for its run (run.json) before its log is written there: simulate
+    # refuses a non-empty --out holding anything but the same run.
+    from app.core.commands.simulate import claim_out, run_identity
+
+    base = run_identity(Path(settings["protocol"]), "", "", 0)
+    for c in todo:
+        claim_out(out / "cells" / c.key, {**base, "condition": c.condition, "participant": c.participant,
+                                           "seed": c.seed}, resuming=True)
     jobs = max(1, min(args.jobs or os.cpu_count() or 1, len(todo) or 1))
     failed: list[Cell] = []
     with _lock(out), ThreadPoolExecutor(max_workers=jobs) as pool:

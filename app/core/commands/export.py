@@ -19,6 +19,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     if not Path(args.db).is_file():
         raise UserError(f"no study database at {args.db} (pass --db PATH)")
+    StudyStore.check_study_file(args.db)  # a foreign SQLite file is refused before anything writes to it
     with StudyStore(args.db) as store:
         res = export(store, args.out, participant_id=args.participant)
     print(f"exported {len(res.participants)} participant(s), {res.files} files to {res.out} (export {res.export_id})")

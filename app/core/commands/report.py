@@ -21,7 +21,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     if not Path(args.db).is_file():
         raise UserError(f"no study database at {args.db} (pass --db PATH)")
-    with StudyStore(args.db) as store:
+    with StudyStore(args.db, readonly=True) as store:  # a report never writes to the database
         res = write_report(store, args.out, block_id=args.block, episode=args.episode)
     print(f"report written to {res.out / 'index.html'} ({len(res.figures)} figures)")
     return 0

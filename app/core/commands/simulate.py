@@ -98,6 +98,71 @@ def parse_sets(items: list[str]) -> dict[str, Any]:
     return out
 
 
+RUN_MANIFEST = "run.json"
+"""Written into --out before anything else: which run the folder holds (see ``claim_out``)."""
+
+
+def run_identity(protocol_path: Path | None, condition: str, participant: str, seed: int) -> dict[str, Any]:
+    """What makes two runs 'the same run': condition, participant, seed and the protocol's hash."""
+    sha = None
+    if protocol_path is not None and protocol_path.exists():
+        from app.core.protocol import load_protocol
+
+        sha = load_protocol(protocol_path).sha256
+    return {"condition": condition, "participant": participant.removeprefix("sim:"), "seed": int(seed),
+            "protocol_sha256": sha}
+
+
+def _describe(ident: dict[str, Any]) -> str:
+    sha = ident.get("protocol_sha256")
+    return (f"condition {ident.get('condition')}, participant {ident.get('participant')}, seed {ident.get('seed')}, "
+            f"protocol {sha[:12] if sha else 'none'}")
+
+
+def claim_out(out: Path, ident: dict[str, Any], resuming: bool = False) -> str:
+    """Make ``out`` this run's folder, or refuse in one line; returns what was done ('new', 'same run').
+
+    A folder that exists must be empty, or hold the same run (its run.json: same condition,
+    participant, seed and protocol hash) that is being resumed or restarted; a finished run
+    (metrics.json) is only continued with --resume. Nothing else is ever overwritten. The
+    check and the manifest come before any database record, so a refused or unwritable
+    --out leaves no half-created session behind.
+    """
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise UserError(f"--out {cli_args.shorten(str(out), 200)} is a file, not a folder; choose a new folder")
+    try:
+        entries = sorted(p.name for p in out.iterdir()) if out.is_dir() else []
+    except OSError as exc:
+        raise UserError(f"--out {out}: cannot read the folder: {exc.strerror}") from None
+    status = "new"
+    if entries:
+        try:
+            there = json.loads((out / RUN_MANIFEST).read_text())
+        except (OSError, ValueError):
+            raise UserError(f"--out {out} is not empty and holds no run of main.py simulate "
+                            f"({', '.join(entries[:3])}{', ...' if len(entries) > 3 else ''}); choose a new folder"
+                            ) from None
+        mine = {k: there.get(k) for k in ident}
+        if mine != ident:
+            raise UserError(f"--out {out} holds another run ({_describe(there)}), not this one ({_describe(ident)});"
+                            " choose a new folder")
+        if (out / "metrics.json").exists() and not resuming:
+            raise UserError(f"--out {out} holds this run, already finished (metrics.json); choose a new folder, "
+                            "or continue it with --resume CHECKPOINT")
+        status = "same run"
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        manifest = out / RUN_MANIFEST
+        tmp = out / f".{RUN_MANIFEST}.tmp"
+        tmp.write_text(json.dumps({**ident, "app": "main.py simulate"}, indent=2) + "\n")
+        tmp.replace(manifest)
+    except OSError as exc:
+        raise UserError(f"--out {cli_args.shorten(str(out), 200)}: cannot write there: "
+                        f"{exc.strerror or exc}") from None
+    return status
+
+
 def run(args: argparse.Namespace) -> int:
     from agsa.config import with_overrides
     from agsa.participants import load_profile
@@ -124,6 +189,12 @@ def run(args: argparse.Namespace) -> int:
             changes.update(dict.fromkeys(field_names, value))
     run_cfg = replace(run_cfg, **changes)
     get_condition(method)
+    if args.resume is not None and not args.resume.is_file():
+        raise UserError(f"--resume: no checkpoint at {args.resume}")
+    db = args.out / "study.sqlite" if args.db is None else (None if str(args.db).lower() == "none" else args.db)
+    ident = run_identity(args.protocol, args.condition, args.participant, args.seed)
+    if claim_out(args.out, ident, resuming=args.resume is not None) == "same run":
+        print(f"continuing the run in {args.out} ({_describe(ident)})")
     spec = SimulationSpec(
         condition=method,
         participant=args.participant,
@@ -137,7 +208,6 @@ def run(args: argparse.Namespace) -> int:
         resume=args.resume,
         participant_alone_cache=args.participant_alone_cache,
     )
-    db = args.out / "study.sqlite" if args.db is None else (None if str(args.db).lower() == "none" else args.db)
     m = run_recorded(spec, db, args.protocol)
     t, te, pa = m["train"], m["test"], m["participant_alone"]
     print(
