@@ -42,6 +42,8 @@ FALLBACK_METHODS = (
     "agsa", "pvp", "rlif", "ensemble-dagger", "failure-prediction", "dagger", "bc",
     "agsa-fp-gate", "agsa-ensemble-gate", "agsa-no-pref", "agsa-no-eval", "agsa-rpsi-as-rpi",
 )
+MAX_BLOCK_STEPS = 1_000_000
+"""Upper bound of a block's steps: 50x the paper's 20K, about 28 hours at 10 Hz (10**12 is a typo)."""
 LABEL_RE = r"^[A-Za-z0-9]+(-[A-Za-z0-9]+)*$"
 """Condition and instrument names: alphanumeric with inner dashes (safe in BIDS-like file names)."""
 
@@ -67,7 +69,8 @@ _MAP_DEFAULTS = {f.name: f for f in fields(MapBlock)}
 
 
 class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    # strict: a string or a boolean is not a number ("1500", true), "yes" is not a boolean (issue 12, item 6).
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
 
 
 class StudySection(_Model):
@@ -80,7 +83,7 @@ class StudySection(_Model):
     description: str = ""
     participant_id_pattern: str = r"^P[0-9]{3,6}$"
     """Pseudonymous IDs must match this (alphanumeric as BIDS labels want); names never do."""
-    sessions_per_participant: Annotated[int, Field(ge=1)] = 1
+    sessions_per_participant: Annotated[int, Field(ge=1, le=100)] = 1
 
     @field_validator("participant_id_pattern")
     @classmethod
@@ -155,8 +158,8 @@ class OrderSection(_Model):
 
 
 class MapsSection(_Model):
-    start_seed: Annotated[int, Field(ge=0)]
-    num_scenarios: Annotated[int, Field(ge=1)]
+    start_seed: Annotated[int, Field(ge=0, le=10_000_000)]
+    num_scenarios: Annotated[int, Field(ge=1, le=100_000)]
     traffic_density: Annotated[float, Field(ge=0.0, le=1.0)] = _MAP_DEFAULTS["traffic_density"].default
     accident_prob: Annotated[float, Field(ge=0.0, le=1.0)] = _MAP_DEFAULTS["accident_prob"].default
 
@@ -169,7 +172,7 @@ class EnvironmentSection(_Model):
 
     train_maps: MapsSection
     test_maps: MapsSection
-    horizon: Annotated[int, Field(ge=10)] = EnvConfig().horizon
+    horizon: Annotated[int, Field(ge=10, le=100_000)] = EnvConfig().horizon
     control_hz: Annotated[float, Field(gt=0.0, le=100.0)] = 10.0
     """Control steps per wall-clock second at speed-up 1 (MetaDrive step = 0.1 s -> 10 Hz is real time)."""
     speedup: Annotated[float, Field(gt=0.0, le=10.0)] = 1.0
@@ -208,13 +211,13 @@ class LatencySection(_Model):
 class BlocksSection(_Model):
     """Length and structure of the condition blocks."""
 
-    env_steps: Annotated[int, Field(ge=1)] = 20_000
+    env_steps: Annotated[int, Field(ge=1, le=MAX_BLOCK_STEPS)] = 20_000
     """Environment-step budget of each training block (paper: 20K)."""
-    practice_steps: Annotated[int, Field(ge=0)] = 600
+    practice_steps: Annotated[int, Field(ge=0, le=MAX_BLOCK_STEPS)] = 600
     """Length of the practice block before the first condition (0 = none)."""
-    test_episodes: Annotated[int, Field(ge=0)] = 50
+    test_episodes: Annotated[int, Field(ge=0, le=10_000)] = 50
     """Held-out evaluation episodes of the learning agent after each block (0 = none)."""
-    checkpoint_every: Annotated[int, Field(ge=1)] = 2_000
+    checkpoint_every: Annotated[int, Field(ge=1, le=MAX_BLOCK_STEPS)] = 2_000
     """Save a checkpoint every this many environment steps; resuming restarts from the last one."""
     freeze_during_prompts: bool = True
     """True: the scene freezes while the alert waits for the participant to take over. False: it
@@ -226,11 +229,11 @@ class BlocksSection(_Model):
     """With freeze_during_prompts = false: the scene's rate during the alert, as a fraction of the control rate."""
     evaluation_timing: Literal["at-alert", "after-driving"] = "after-driving"
     """Ask 'was this takeover needed?' when the alert appears, or after the participant drove T steps."""
-    prompt_timeout_s: Annotated[float, Field(gt=0.0)] | None = None
+    prompt_timeout_s: Annotated[float, Field(gt=0.0, le=86_400.0)] | None = None
     """Seconds after which a prompt still unanswered (the alert, the evaluation, the preference) is
     reported to the operator: a banner, a log line and a note in the database. The prompt stays
     until answered; no answer is ever made up. None: no report."""
-    break_between_blocks_s: Annotated[float, Field(ge=0.0)] = 0.0
+    break_between_blocks_s: Annotated[float, Field(ge=0.0, le=86_400.0)] = 0.0
     """Minimum rest between blocks (the app shows a countdown)."""
 
 

@@ -203,3 +203,21 @@ def test_readme_documents_every_schema_field() -> None:
             mentioned = any(form in readme for form in (f"`{name}`", f"[{name}]", f"`*_maps.{name}`",
                                                         f".{name}]`", f".{name}]]`", f"`{name} ="))
             assert mentioned, f"{model.__name__}.{name} missing from study_protocols/README.md"
+
+
+@pytest.mark.parametrize(("key", "value"), [
+    ("env_steps", '"1500"'), ("env_steps", "true"), ("env_steps", "1500.0"), ("freeze_during_prompts", '"yes"'),
+    ("freeze_during_prompts", "1"), ("test_episodes", '"3"'), ("env_steps", str(10**12)),
+    ("practice_steps", str(10**9)), ("checkpoint_every", "false"),
+])
+def test_strict_types_and_upper_bounds(tmp_path: Path, key: str, value: str) -> None:
+    """A string or a boolean is not a number, and 10**12 steps is refused, not started (issue 12, item 6)."""
+    text = GOOD + f"\n[blocks]\n{key} = {value}\n"
+    msg = problems(tmp_path, text)
+    assert "1 problem" in msg and f"line {line_of(text, key + ' =')}: blocks.{key}:" in msg
+
+
+def test_whole_numbers_are_accepted_for_real_valued_fields(tmp_path: Path) -> None:
+    text = GOOD.replace("[environment]\n", "[environment]\ncontrol_hz = 20\nspeedup = 2\n")
+    env = load_protocol(write(tmp_path, text)).model.environment
+    assert (env.control_hz, env.speedup) == (20, 2)
