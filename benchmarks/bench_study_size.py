@@ -1,34 +1,45 @@
-"""A paper-sized study written through the store, then exported and reported: size and times.
+"""A paper-sized study written through the store, then exported and reported: size, times, export memory.
 
     PYTHONPATH=. .venv/bin/python benchmarks/bench_study_size.py [--participants 4] [--steps 20000]
+        [--root DIR]
 
 Synthetic participants of agsa_paper.toml (practice + every condition block of ``--steps``
 steps, a takeover every ~50 steps, every questionnaire answered) through ``StudySession``
-and ``StudyStore`` exactly as a session writes them; then ``export`` and ``write_report``.
+and ``StudyStore`` exactly as a session writes them; then ``main.py export`` in its own
+process (its wall time and peak RSS, from ``getrusage(RUSAGE_CHILDREN)``) and ``write_report``.
+``--root`` runs all of it with another checkout of the app (e.g. an older commit, for a
+before/after comparison of the export's memory).
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import resource
+import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+ROOT = Path(__file__).resolve().parents[1]
+if "--root" in sys.argv:  # before the app's modules are imported: whose app is measured
+    ROOT = Path(sys.argv[sys.argv.index("--root") + 1]).resolve()
+sys.path.insert(0, str(ROOT))
 
-from app.core.export import export  # noqa: E402
 from app.core.headless_session import simulated_answers  # noqa: E402
 from app.core.protocol import PROTOCOL_DIR, load_protocol  # noqa: E402
 from app.core.report import write_report  # noqa: E402
 from app.core.session import SessionState, StudySession  # noqa: E402
 from app.core.storage import StudyStore  # noqa: E402
 
+StudyStoreT = Any
 
-def write_block(store: StudyStore, block_id: int, steps: int, rng: np.random.Generator) -> None:
+
+def write_block(store: StudyStoreT, block_id: int, steps: int, rng: np.random.Generator) -> None:
     left, tk, seg = 0, 0, 0
     for i in range(steps):
         if left == 0 and rng.random() < 0.02:
@@ -53,6 +64,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--participants", type=int, default=4)
     ap.add_argument("--steps", type=int, default=None, help="steps per condition block (default: the protocol's)")
+    ap.add_argument("--root", type=Path, default=ROOT, help="checkout of the app to measure (default: this one)")
     args = ap.parse_args()
     proto = load_protocol(PROTOCOL_DIR / "agsa_paper.toml")
     rng = np.random.default_rng(0)
@@ -80,16 +92,24 @@ def main() -> None:
                     s.submit_questionnaire(inst.id, simulated_answers(inst, rng, {"success_rate": 0.3}))
             s.finish()
         t_write = time.monotonic() - t0
-        t0 = time.monotonic()
-        res = export(store, Path(tmp) / "export")
-        t_export = time.monotonic() - t0
-        t0 = time.monotonic()
-        write_report(store, Path(tmp) / "report")
-        t_report = time.monotonic() - t0
         store.close()
+        t0 = time.monotonic()
+        # The export as a lab runs it: its own process, so its peak RSS is the command's alone.
+        done = subprocess.run([sys.executable, str(ROOT / "main.py"), "export", "--db", str(db), "--out",
+                               str(Path(tmp) / "export")], cwd=ROOT, capture_output=True, text=True,
+                              env=dict(os.environ, PYTHONPATH=str(ROOT)))
+        t_export = time.monotonic() - t0
+        if done.returncode != 0:
+            sys.exit(f"export failed: {done.stderr.strip()[-500:]}")
+        peak_mb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024  # KiB on Linux
+        files = sum(len(f) for _d, _s, f in os.walk(Path(tmp) / "export"))
+        t0 = time.monotonic()
+        with StudyStore(db) as store:
+            write_report(store, Path(tmp) / "report")
+        t_report = time.monotonic() - t0
         size = os.path.getsize(db) / 1e6
     print(f"| steps | {total:,} |\n| database size | {size:.0f} MB |\n| writing | {t_write:.0f} s |\n"
-          f"| export ({res.files} files) | {t_export:.0f} s |\n| report | {t_report:.0f} s |")
+          f"| export ({files} files) | {t_export:.0f} s, peak RSS {peak_mb:.0f} MB |\n| report | {t_report:.0f} s |")
 
 
 if __name__ == "__main__":
