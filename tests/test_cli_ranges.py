@@ -61,3 +61,10 @@ def test_other_flags_out_of_range(tmp_path: Path, args: list[str], needle: str) 
     proc = run_main(*args, *extra)
     assert_one_line_error(proc, needle)
     assert not (tmp_path / "o").exists()
+
+
+def test_a_100kb_participant_id_is_cut_in_the_error(tmp_path: Path) -> None:
+    db = tmp_path / "s.sqlite"
+    proc = run_main("session", "--db", str(db), "--protocol", PILOT, "--participant-id", "P" + "9" * 100_000)
+    assert_one_line_error(proc, "participant ID", "100001 characters")
+    assert len(proc.stderr) < 400 and not db.exists()

@@ -29,6 +29,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from agsa.config import AGSAConfig, EnvConfig, MapBlock, with_overrides
 from agsa.errors import ConfigError
+from app.core.cli_args import shorten
 from app.core.counterbalance import latin_square_order
 from app.core.protocol_errors import KeyLines, Problem, format_problems, message
 from app.core.questionnaires import SHIPPED, Instrument, Item
@@ -442,7 +443,7 @@ class Protocol:
     def check_participant_id(self, participant_id: str) -> str:
         if not re.fullmatch(self.model.study.participant_id_pattern, participant_id or ""):
             raise ConfigError(
-                f"participant ID {participant_id!r} does not match the pattern "
+                f"participant ID {shorten(str(participant_id))!r} does not match the pattern "
                 f"{self.model.study.participant_id_pattern} (pseudonymous IDs only, never a name)"
             )
         return participant_id

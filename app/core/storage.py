@@ -39,6 +39,7 @@ from typing import Any
 
 from agsa.errors import UserError
 from app.core import lease
+from app.core.cli_args import shorten
 from app.core.migrations import MIGRATIONS, SCHEMA_VERSION
 from app.core.questionnaires import Answer
 
@@ -236,10 +237,11 @@ class StudyStore:
         """The protocol's pattern, and always a BIDS label (letters and digits): IDs become folder names."""
         if not isinstance(participant_id, str) or not re.fullmatch(pattern, participant_id):
             raise UserError(
-                f"participant ID {participant_id!r} does not match {pattern}: use a pseudonymous code, never a name"
+                f"participant ID {shorten(str(participant_id))!r} does not match {pattern}: use a pseudonymous code,"
+                " never a name"
             )
         if not re.fullmatch(r"[A-Za-z0-9]{1,64}", participant_id):
-            raise UserError(f"participant ID {participant_id!r} must be letters and digits only (a BIDS label)")
+            raise UserError(f"participant ID {shorten(participant_id)!r} must be letters and digits only (a BIDS label)")
         return participant_id
 
     def add_participant(
