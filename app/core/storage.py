@@ -32,12 +32,14 @@ import re
 import sqlite3
 import threading
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
 from agsa.errors import UserError
+from app.core import lease
+from app.core.cli_args import shorten
 from app.core.migrations import MIGRATIONS, SCHEMA_VERSION
 from app.core.questionnaires import Answer
 
@@ -84,37 +86,82 @@ class StudyStore:
     """All reads and writes of the study database go through here."""
 
     def __init__(self, path: str | Path = DEFAULT_DB, flush_interval_s: float = STEP_FLUSH_INTERVAL_S,
-                 synchronous: str = "FULL") -> None:
+                 synchronous: str = "FULL", readonly: bool = False) -> None:
+        """Open (creating it if needed) the study database; ``readonly`` opens an existing one read-only.
+
+        Read-only (``report``) never writes to the file: no journal-mode change, no migration,
+        and a file that is not a study database is refused. ``check_study_file`` makes the same
+        check for commands that write to an existing database (``export``) before they open it.
+        """
         if synchronous not in ("FULL", "NORMAL"):
             raise ValueError(f"synchronous must be FULL or NORMAL, got {synchronous!r}")
         self.path = Path(path)
-        try:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise UserError(f"cannot create the folder of the study database {self.path}: {exc.strerror}") from None
+        self.readonly = readonly
         self.flush_interval_s = float(flush_interval_s)
         self._lock = threading.RLock()
-        try:
-            self._conn = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None, timeout=10.0)
-            self._conn.row_factory = sqlite3.Row
-            self._conn.execute("PRAGMA journal_mode=WAL")
-            self._conn.execute(f"PRAGMA synchronous={synchronous}")  # one of two constants, checked above
-            self._conn.execute("PRAGMA foreign_keys=ON")
-            self._migrate()
-        except sqlite3.DatabaseError as exc:
-            raise UserError(f"cannot open the study database {self.path}: {exc}") from None
+        if readonly:
+            self._conn = self._open_readonly(self.path)
+        else:
+            try:
+                self.path.parent.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                raise UserError(f"cannot create the folder of the study database {self.path}: {exc.strerror}"
+                                ) from None
+            try:
+                self._conn = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None, timeout=10.0)
+                self._conn.row_factory = sqlite3.Row
+                self._conn.execute("PRAGMA journal_mode=WAL")
+                self._conn.execute(f"PRAGMA synchronous={synchronous}")  # one of two constants, checked above
+                self._conn.execute("PRAGMA foreign_keys=ON")
+                self._migrate()
+            except sqlite3.DatabaseError as exc:
+                raise UserError(f"cannot open the study database {self.path}: {exc}") from None
         self._steps: list[tuple[Any, ...]] = []
         self._oldest: float | None = None
         self.last_commit_mono: float = time.monotonic()
         self.max_commit_lag_s: float = 0.0
         """Largest age of a step at the moment it was committed (for the benchmark)."""
         self.own_sessions: set[int] = set()
+        self.owner = lease.new_owner(self)
+        """This store's lease owner id (app.core.lease): one live process owns a session."""
+        self._leases: set[int] = set()
+        self._next_beat = time.monotonic() + lease.HEARTBEAT_S
         self._closed = False
         self._stop = threading.Event()
         self._flusher = threading.Thread(target=self._flush_loop, name="study-store-flusher", daemon=True)
         self._flusher.start()
 
     # -- lifecycle ----------------------------------------------------------------
+    _STUDY_TABLES = ("participants", "sessions", "blocks", "steps")
+
+    @classmethod
+    def _open_readonly(cls, path: Path) -> sqlite3.Connection:
+        if not path.is_file():
+            raise UserError(f"no study database at {path} (pass --db PATH)")
+        try:
+            conn = sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True, check_same_thread=False,
+                                   isolation_level=None, timeout=10.0)
+            conn.row_factory = sqlite3.Row
+            version = int(conn.execute("PRAGMA user_version").fetchone()[0])
+            tables = {r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+        except sqlite3.DatabaseError as exc:
+            raise UserError(f"{path} is not a study database ({exc}); nothing was changed") from None
+        missing = [t for t in cls._STUDY_TABLES if t not in tables]
+        if version < 1 or missing:
+            conn.close()
+            raise UserError(f"{path} is not a study database (schema version {version}"
+                            + (f", no {', '.join(missing)} table" if missing else "") + "); nothing was changed")
+        if version > SCHEMA_VERSION:
+            conn.close()
+            raise UserError(f"{path} has schema version {version}, newer than this app's {SCHEMA_VERSION}; "
+                            "update the app")
+        return conn
+
+    @classmethod
+    def check_study_file(cls, path: str | Path) -> None:
+        """Refuse (UserError, nothing written) a path that is not an existing study database."""
+        cls._open_readonly(Path(path)).close()
+
     def _migrate(self) -> None:
         version = int(self._conn.execute("PRAGMA user_version").fetchone()[0])
         if version > SCHEMA_VERSION:
@@ -139,8 +186,12 @@ class StudyStore:
         self._flusher.join(timeout=5.0)
         with self._lock:
             self._flush_locked()
+            if self._leases:  # a cleanly closed process leaves its sessions resumable at once
+                self._conn.execute("UPDATE sessions SET owner = NULL, heartbeat_unix = NULL WHERE owner = ?",
+                                   (self.owner,))
             self._conn.close()
             self._closed = True
+        lease.forget_owner(self.owner)
 
     def __enter__(self) -> StudyStore:
         return self
@@ -186,10 +237,11 @@ class StudyStore:
         """The protocol's pattern, and always a BIDS label (letters and digits): IDs become folder names."""
         if not isinstance(participant_id, str) or not re.fullmatch(pattern, participant_id):
             raise UserError(
-                f"participant ID {participant_id!r} does not match {pattern}: use a pseudonymous code, never a name"
+                f"participant ID {shorten(str(participant_id))!r} does not match {pattern}: use a pseudonymous code,"
+                " never a name"
             )
         if not re.fullmatch(r"[A-Za-z0-9]{1,64}", participant_id):
-            raise UserError(f"participant ID {participant_id!r} must be letters and digits only (a BIDS label)")
+            raise UserError(f"participant ID {shorten(participant_id)!r} must be letters and digits only (a BIDS label)")
         return participant_id
 
     def add_participant(
@@ -238,25 +290,70 @@ class StudyStore:
         row = self.query_one("SELECT COALESCE(MAX(session_number), 0) AS n FROM sessions WHERE participant_id = ?",
                              (participant_id,))
         number = int(row["n"]) + 1 if row else 1
+        now = utc_now()
         sid = self._write(
             "INSERT INTO sessions (participant_id, session_number, protocol_name, protocol_version, protocol_sha256,"
-            " protocol_text, app_version, operator, started_utc, anchor_mono, pid)"
-            " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            " protocol_text, app_version, operator, started_utc, anchor_mono, pid, owner, owner_host, owner_pid,"
+            " owner_since_utc, heartbeat_unix) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
             (participant_id, number, protocol_name, protocol_version, protocol_sha256, protocol_text, app_version,
-             operator, utc_now(), time.monotonic(), os.getpid()),
+             operator, now, time.monotonic(), os.getpid(), self.owner, lease.HOST, os.getpid(), now, time.time()),
         )
         self.own_sessions.add(sid)
+        self._leases.add(sid)
         return sid
 
     def claim_session(self, session_id: int) -> None:
-        """Mark a session (e.g. one being resumed) as run by this process."""
-        self._write("UPDATE sessions SET pid = ?, status = 'running' WHERE session_id = ?", (os.getpid(), session_id))
+        """Take the session's lease (resuming it); refused while another live process holds it."""
+        with self._lock:
+            self._flush_locked()
+            self._conn.execute("BEGIN IMMEDIATE")  # read and take the lease in one write transaction
+            try:
+                row = self._conn.execute("SELECT * FROM sessions WHERE session_id = ?", (session_id,)).fetchone()
+                if row is None:
+                    raise UserError(f"no session {session_id} in {self.path}")
+                row = dict(row)
+                if row["owner"] not in (None, self.owner) and lease.owner_alive(row):
+                    raise UserError(f"session {session_id} of {row['participant_id']} is in use by "
+                                    f"{lease.describe(row)}; close it there first")
+                self._conn.execute(
+                    "UPDATE sessions SET pid = ?, status = 'running', owner = ?, owner_host = ?, owner_pid = ?,"
+                    " owner_since_utc = ?, heartbeat_unix = ? WHERE session_id = ?",
+                    (os.getpid(), self.owner, lease.HOST, os.getpid(), utc_now(), time.time(), session_id))
+                self._conn.execute("COMMIT")
+            except BaseException:
+                self._conn.execute("ROLLBACK")
+                raise
         self.own_sessions.add(session_id)
+        self._leases.add(session_id)
+
+    def release_session(self, session_id: int) -> None:
+        """Give up this store's lease of a session (ended, or left interrupted for resuming)."""
+        if session_id in self._leases:
+            self._write("UPDATE sessions SET owner = NULL, heartbeat_unix = NULL WHERE session_id = ? AND owner = ?",
+                        (session_id, self.owner))
+            self._leases.discard(session_id)
+
+    def session_in_use(self, row: dict[str, Any]) -> str | None:
+        """'pid .. on host .. since ..' when another live process holds the session, else None."""
+        if row.get("owner") in (None, self.owner) or not lease.owner_alive(row):
+            return None
+        return lease.describe(row)
+
+    def _heartbeat_locked(self) -> None:
+        if not self._leases:
+            return
+        cur = self._conn.execute("UPDATE sessions SET heartbeat_unix = ? WHERE owner = ?", (time.time(), self.owner))
+        if cur.rowcount < len(self._leases):
+            held = {r[0] for r in self._conn.execute("SELECT session_id FROM sessions WHERE owner = ?", (self.owner,))}
+            for sid in sorted(self._leases - held):
+                log.error("session %d was taken over by another process; this process no longer owns it", sid)
+            self._leases &= held
 
     def set_session_state(self, session_id: int, state: str, status: str | None = None) -> None:
         """Record the state machine's state (and optionally the status; 'interrupted' makes it resumable here)."""
         if status == "interrupted":
             self.own_sessions.discard(session_id)  # left by this process: list it for resuming
+            self.release_session(session_id)
         if status is None:
             self._write("UPDATE sessions SET state = ? WHERE session_id = ?", (state, session_id))
         else:
@@ -266,6 +363,7 @@ class StudyStore:
         self._write("UPDATE sessions SET status = ?, ended_utc = ? WHERE session_id = ?",
                     (status, utc_now(), session_id))
         self.own_sessions.discard(session_id)
+        self.release_session(session_id)
 
     def session(self, session_id: int) -> dict[str, Any] | None:
         return self.query_one("SELECT * FROM sessions WHERE session_id = ?", (session_id,))
@@ -276,10 +374,17 @@ class StudyStore:
         return self.query("SELECT * FROM sessions WHERE participant_id = ? ORDER BY session_id", (participant_id,))
 
     def interrupted_sessions(self) -> list[dict[str, Any]]:
-        """Sessions left running or paused by a process that is gone (crash, kill, power cut)."""
+        """Sessions left running or paused by a process that is gone (crash, kill, power cut).
+
+        Each row's ``in_use_by`` names another live process that still holds the session (it cannot
+        be resumed until that one closes it), or is None.
+        """
         rows = self.query("SELECT * FROM sessions WHERE status IN ('running', 'paused', 'interrupted')"
                           " ORDER BY session_id")
-        return [r for r in rows if r["session_id"] not in self.own_sessions]
+        rows = [r for r in rows if r["session_id"] not in self.own_sessions]
+        for r in rows:
+            r["in_use_by"] = self.session_in_use(r)
+        return rows
 
     # -- consent --------------------------------------------------------------------
     def record_consent(self, session_id: int, text_version: str, text_sha256: str, agreed: bool,
@@ -390,9 +495,27 @@ class StudyStore:
                         self._flush_locked()
                     except sqlite3.Error:
                         log.exception("background flush of steps failed; will retry")
+                if time.monotonic() >= self._next_beat:
+                    self._next_beat = time.monotonic() + lease.HEARTBEAT_S
+                    try:
+                        self._heartbeat_locked()
+                    except sqlite3.Error:
+                        log.exception("session heartbeat failed; will retry")
 
     def steps(self, block_id: int) -> list[dict[str, Any]]:
         return self.query("SELECT * FROM steps WHERE block_id = ? ORDER BY env_step", (block_id,))
+
+    def iter_steps(self, block_id: int, chunk: int = 5_000) -> Iterator[dict[str, Any]]:
+        """A block's steps in env_step order, read ``chunk`` rows at a time (export of long blocks:
+        memory stays flat). Keyset pages, so no cursor stays open across the flusher's commits."""
+        last = -1
+        while True:
+            rows = self.query("SELECT * FROM steps WHERE block_id = ? AND env_step > ? ORDER BY env_step LIMIT ?",
+                              (block_id, last, int(chunk)))
+            yield from rows
+            if len(rows) < chunk:
+                return
+            last = int(rows[-1]["env_step"])
 
     # -- takeovers and episodes (committed at once) ----------------------------------------
     def add_takeover_request(self, block_id: int, requested_step: int, tendency: float | None,
@@ -559,14 +682,16 @@ class StudyStore:
         )
 
     # -- exports and withdrawal -----------------------------------------------------------
-    def record_export(self, out_path: str | Path, scope: str, participant_ids: Iterable[str], app_version: str) -> int:
+    def record_export(self, out_path: str | Path, scope: str, participant_ids: Iterable[str], app_version: str,
+                      status: str = "complete") -> int:
+        """Record an export and the participants it holds (``status`` 'partial' while it is being written)."""
         with self._lock:
             self._flush_locked()
             self._conn.execute("BEGIN")
             try:
                 cur = self._conn.execute(
-                    "INSERT INTO exports (created_utc, out_path, scope, app_version) VALUES (?, ?, ?, ?)",
-                    (utc_now(), str(out_path), scope, app_version),
+                    "INSERT INTO exports (created_utc, out_path, scope, app_version, status) VALUES (?, ?, ?, ?, ?)",
+                    (utc_now(), str(out_path), scope, app_version, status),
                 )
                 eid = int(cur.lastrowid or 0)
                 self._conn.executemany("INSERT OR IGNORE INTO export_participants VALUES (?, ?)",
@@ -576,6 +701,27 @@ class StudyStore:
                 self._conn.execute("ROLLBACK")
                 raise
         return eid
+
+    def finish_export(self, export_id: int, out_path: str | Path | None, status: str = "complete") -> None:
+        """A partial export was renamed into place (``out_path``), or cleaned away (status 'cleaned')."""
+        if out_path is None:
+            self._write("UPDATE exports SET status = ? WHERE export_id = ?", (status, export_id))
+        else:
+            self._write("UPDATE exports SET status = ?, out_path = ? WHERE export_id = ?",
+                        (status, str(out_path), export_id))
+
+    def forget_export(self, export_id: int) -> None:
+        """An export that failed and was removed before it held anything anyone saw."""
+        with self._lock:
+            self._flush_locked()
+            self._conn.execute("BEGIN")
+            try:
+                self._conn.execute("DELETE FROM export_participants WHERE export_id = ?", (export_id,))
+                self._conn.execute("DELETE FROM exports WHERE export_id = ?", (export_id,))
+                self._conn.execute("COMMIT")
+            except BaseException:
+                self._conn.execute("ROLLBACK")
+                raise
 
     def exports(self) -> list[dict[str, Any]]:
         return self.query("SELECT * FROM exports ORDER BY export_id")
@@ -591,6 +737,7 @@ class StudyStore:
         if row:
             row["exports"] = json.loads(row["exports"])
             row["files_deleted"] = json.loads(row["files_deleted"])
+            row["partial_exports"] = json.loads(row.get("partial_exports") or "[]")
         return row
 
     def tombstones(self) -> list[dict[str, Any]]:
@@ -598,4 +745,5 @@ class StudyStore:
         for r in rows:
             r["exports"] = json.loads(r["exports"])
             r["files_deleted"] = json.loads(r["files_deleted"])
+            r["partial_exports"] = json.loads(r.get("partial_exports") or "[]")
         return rows
