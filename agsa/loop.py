@@ -266,6 +266,10 @@ class InteractionLoop:
         self._segments = 0
         self._ep = _EpisodeTally()
         self.last_decision = GateDecision(False, float("nan"))
+        self.step_limit: int | None = None
+        """The env step at which the block ends (its budget), or None. A takeover segment still running
+        there ends early, as at an episode's end (k < T steps, then the questions), so a block never
+        runs past its budget; the caller stops stepping once the loop is back in AGENT."""
 
     # -- public API ---------------------------------------------------------------------------
     @property
@@ -454,8 +458,9 @@ class InteractionLoop:
         self._ep.human_steps += 1
         self._record(events, "human", a_pi, a_h, self.last_decision, res)
         k = len(tk.segment)
-        finished = res.done or k >= self.T
-        if finished and self.condition.human_gated and not res.done:
+        at_limit = self.step_limit is not None and self.stats.env_steps >= self.step_limit
+        finished = res.done or k >= self.T or at_limit
+        if finished and self.condition.human_gated and not res.done and not at_limit:
             # Human-gated: control stays with the participant while they still want it.
             a_next = self.agents.policy.act(res.obs, explore=False)
             ctx = DriveContext(self.env, res.obs, a_next, self.stats.env_steps)  # type: ignore[arg-type]

@@ -141,6 +141,7 @@ def run_simulation(
     trainer = Trainer(env.obs_dim, env.act_dim, cfg, condition, spec.seed)
     agents = trainer.make_agents(spec.seed)
     loop = InteractionLoop(env, agents, trainer.buffers, cfg, participant, condition)
+    loop.step_limit = spec.env_steps
     curve: list[dict[str, Any]] = []
     if spec.resume is not None:
         extra = load_checkpoint(spec.resume, trainer, loop)

@@ -109,6 +109,7 @@ def run_block(store: StudyStore, protocol: Protocol, session: StudySession, plan
     seed = opts.seed * 1000 + plan.index
     trainer = Trainer(env.obs_dim, env.act_dim, cfg, cond, seed)
     loop = InteractionLoop(env, trainer.make_agents(seed), trainer.buffers, cfg, participant, cond)
+    loop.step_limit = plan.env_steps  # a takeover at the budget is cut there: the block ends exactly on it
     if plan.checkpoint:
         load_checkpoint(plan.checkpoint["path"], trainer, loop)
     rec = Recorder(store, plan.block_id).attach(loop)
@@ -120,7 +121,7 @@ def run_block(store: StudyStore, protocol: Protocol, session: StudySession, plan
     try:
         while True:
             if loop.stats.env_steps >= plan.env_steps:
-                # Budget reached: finish a takeover in progress (drive, answer), never cut a segment.
+                # Budget reached: the loop cut any segment there (step_limit); answer its questions.
                 if loop.state is LoopState.AGENT:
                     break
                 if loop.state is not LoopState.HUMAN:

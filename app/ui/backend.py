@@ -140,6 +140,7 @@ class SessionBackend:
         trainer = Trainer(env.obs_dim, env.act_dim, cfg, cond, seed)
         agents = trainer.make_agents(seed)
         loop = InteractionLoop(env, agents, trainer.buffers, cfg, participant, cond)
+        loop.step_limit = plan.env_steps  # a takeover at the budget is cut there: the block ends on it
         if plan.checkpoint:
             # Trainer *and* loop: the step count continues from the checkpoint (no recorder offset).
             self._load_checkpoint(trainer, loop, plan.checkpoint)

@@ -47,7 +47,8 @@ def test_headless_session_fills_the_database(tmp_path: Path, pilot) -> None:
         assert [(b["kind"], b["status"]) for b in blocks] == [("practice", "completed"), ("condition", "completed"),
                                                               ("condition", "completed")]
         for b in blocks[1:]:
-            assert 60 <= b["env_steps_done"] <= 60 + 5 and len(store.steps(b["block_id"])) == b["env_steps_done"]
+            # A takeover running at the budget is cut there: the block ends exactly on it.
+            assert b["env_steps_done"] == 60 and len(store.steps(b["block_id"])) == 60
             ck = store.checkpoints(b["block_id"])
             assert ck and all(Path(c["path"]).is_file() and len(c["sha256"]) == 64 for c in ck)
             (ev,) = store.query("SELECT * FROM evaluations WHERE block_id = ?", (b["block_id"],))
@@ -92,6 +93,7 @@ def test_killed_block_resumes_from_its_last_checkpoint(tmp_path: Path, pilot) ->
         assert store.steps(retry["block_id"])[0]["env_step"] == last["env_step"]
         (bm,) = [b for b in rd.block_metrics(store) if b.block_index == first["block_index"]]
         assert [x["env_step"] for x in bm.steps] == list(range(retry["env_steps_done"]))
+        assert retry["env_steps_done"] == 60  # the resumed block ends exactly at its budget
         out = tmp_path / "exp"
         export(store, out)
         blk = read_tsv(out / "sub-P001/ses-1/beh/sub-P001_ses-1_blocks.tsv")
