@@ -199,6 +199,13 @@ class AGSAConfig:
     failure_as_takeover: bool = False
     """Option (not in the paper): r_pi = -1 on the learner's transition that ends an episode in failure
     (terminated, not success; a timeout is not a failure), as on one before a takeover; False = paper (0)."""
+    learner_continues_through_takeover: bool = False
+    """Option (not in the paper's reading we keep as default): the learner's r_pi = -1 transition before a
+    takeover leads to s_{t+k}, where control returns, and is bootstrapped there (done only if the episode
+    terminated), instead of ending the learner's trajectory at s_t. With the trajectory ended, every stretch
+    that ends in a takeover is worth -gamma^k, between -0.99 and -0.82 for k = 1..20: a learner that stands
+    still and one that drives differ by little. Continuing counts every takeover, so the rate of takeovers
+    is what the learner minimises (paper §3.3: "agent control will resume at s_{t+T}")."""
     learner_bc_weight: float = 0.0
     """Option (not in the paper): weight of an extra actor step imitating the participant's actions in D_h
     (TD3 learner, behaviour cloning beside the r_pi objective); 0 = off (paper: no learning from D_h)."""

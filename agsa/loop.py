@@ -193,6 +193,9 @@ class _Takeover:
     evaluation_rt: float | None = None
     alert_steps: int = 0
     """Coasting steps taken while the alert waited (slowed alert); 0 when the scene froze."""
+    learner_pending: tuple[np.ndarray, np.ndarray] | None = None
+    """(s_{t-1}, a_{t-1}) whose r_pi = -1 transition waits for s_{t+k} (option
+    ``learner_continues_through_takeover``)."""
 
 
 @dataclass
@@ -319,6 +322,7 @@ class InteractionLoop:
         events: list[Event] = []
         self._record(events, "alert", a_pi, coast, self.last_decision, res)
         if res.done:
+            self._write_takeover_learner(tk, tk.start_obs, terminated=True)
             self._end_episode(events, res, in_takeover=True)
             events.append(TakeoverWithdrawn(self.stats.takeovers - 1, tk.alert_steps))
             self._takeover = None
@@ -400,11 +404,14 @@ class InteractionLoop:
         self.last_decision = decision
         # Line 4: Q_g(s_t,1) > Q_g(s_t,0) and not previous_intervene
         if decision.intervene and not self.previous_intervene:
+            tk = _Takeover(start_obs=s_t, start_step=self.stats.env_steps, agent_action=a_pi)
             if decision.explored and not self.cfg.gating.explored_takeover_penalises_learner:
                 self._flush_learner(r_pi=0.0, done=False)  # a coin flip, not a verdict on the learner
+            elif self.cfg.learner_continues_through_takeover and self._pending_l is not None:
+                tk.learner_pending = self._pending_l[:2]  # written when control returns (s_{t+k})
+                self._pending_l = None
             else:
                 self._flush_learner(r_pi=-1.0, done=True)  # line 5
-            tk = _Takeover(start_obs=s_t, start_step=self.stats.env_steps, agent_action=a_pi)
             if self.ask_eval and not self.interactive:
                 tk.prejudged_eval = int(self.participant.evaluate(ctx))
                 tk.truth = self.participant.true_evaluation(ctx)
@@ -468,6 +475,7 @@ class InteractionLoop:
         if not finished:
             return
         tk.end_obs, tk.terminated = res.obs, bool(res.terminated)
+        self._write_takeover_learner(tk, res.obs, terminated=bool(res.terminated))
         self.previous_intervene = True
         if res.done:
             self._end_episode(events, res, in_takeover=True)  # the env resets on the next step()
@@ -526,6 +534,16 @@ class InteractionLoop:
         self._takeover = None
         self.state = LoopState.AGENT
         return [event]
+
+    def _write_takeover_learner(self, tk: _Takeover, next_obs: np.ndarray, terminated: bool) -> None:
+        """Option ``learner_continues_through_takeover``: D_l <- (s_{t-1}, a_{t-1}, s_{t+k}, -1)."""
+        if tk.learner_pending is None:
+            return
+        s, a = tk.learner_pending
+        tk.learner_pending = None
+        self.buffers.d_l.append(obs=s, actions=a, rewards=-1.0, next_obs=next_obs, dones=float(terminated))
+        self.stats.learner_transitions += 1
+        self.stats.learner_penalised += 1
 
     def _flush_learner(self, r_pi: float, done: bool | None) -> None:
         """Complete the pending D_l transition (s_{t-1}, a_{t-1}, s_t) with its r_pi.

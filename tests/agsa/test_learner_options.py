@@ -93,3 +93,21 @@ def test_an_exploratory_takeover_cuts_the_learner_trajectory_without_a_penalty()
         # 0->1, then the coin-flip takeover at step 2 completes the transition 1->2.
         assert d_l.rewards[1] == reward and d_l.dones[1] == done
         assert d_l.rewards.tolist().count(-1.0) == int(penalise)
+
+
+def test_continuing_through_a_takeover_bootstraps_the_penalty_where_control_returns():
+    env = ChainEnv(length=10, danger=(), seed=2)
+    for option in (False, True):
+        trainer, loop, _ = build(env, small_config(learner_continues_through_takeover=option),
+                                 policy=FixedPolicy(0.5), gate=ScriptedGate({2}))
+        while loop.stats.episodes_done < 1:
+            loop.advance()
+        d_l = trainer.buffers.d_l.all()
+        assert d_l.rewards.tolist().count(-1.0) == 1
+        i = d_l.rewards.tolist().index(-1.0)
+        if option:
+            # (s_1, a_1) -> s_{2+T}: the cell where the participant hands back, not an end of trajectory.
+            assert d_l.dones[i] == 0.0 and ChainEnv.cell(d_l.next_obs[i]) == 2 + loop.T
+            assert ChainEnv.cell(d_l.obs[i + 1]) == 2 + loop.T  # the learner's next transition starts there
+        else:
+            assert d_l.dones[i] == 1.0 and ChainEnv.cell(d_l.next_obs[i]) == 2
