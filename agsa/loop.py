@@ -109,6 +109,10 @@ class StepRecord:
     """The car's speed after the step (m/s; NaN where the env does not report it)."""
     failure: bool = False
     """The step had a safety cost or ended the episode without success (``is_failure``)."""
+    x: float = math.nan
+    y: float = math.nan
+    heading: float = math.nan
+    """The car's pose after the step (world m, m, rad; NaN where the env does not report it), for replay."""
 
 
 @dataclass(frozen=True)
@@ -593,6 +597,9 @@ class InteractionLoop:
                 done=bool(res.done),
                 speed=float(getattr(res, "speed", math.nan)),
                 failure=is_failure(res),
+                x=float(getattr(res, "x", math.nan)),
+                y=float(getattr(res, "y", math.nan)),
+                heading=float(getattr(res, "heading", math.nan)),
             )
         )
         self.stats.env_steps += 1

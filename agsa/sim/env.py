@@ -44,10 +44,37 @@ class StepResult:
     info: dict[str, Any]
     speed: float = float("nan")
     """The ego car's speed after the step, m/s."""
+    x: float = float("nan")
+    y: float = float("nan")
+    """The ego car's position after the step (MetaDrive world coordinates, m)."""
+    heading: float = float("nan")
+    """The ego car's heading after the step (rad, MetaDrive's ``heading_theta``)."""
 
     @property
     def done(self) -> bool:
         return self.terminated or self.truncated
+
+
+def canonical_physics(env: Any) -> None:
+    """Put every vehicle's wheels into the same state after a reset, so an episode is a function of its
+    map seed and actions only (issue 15: replay = re-simulation).
+
+    MetaDrive reuses its Bullet vehicles across episodes and ``reset`` does not reset their wheels
+    (rotation, suspension velocity and force, skid): measured, one earlier step on any map moved the
+    replayed car by up to 2 cm within 200 steps, 50 earlier steps by up to 30 cm (and changed its costs).
+    With this, a re-run of a recorded episode matches it bit for bit (benchmarks/bench_replay.py).
+    """
+    world = env.engine.physics_world.dynamic_world
+    for vehicle in world.getVehicles():
+        for wheel in vehicle.getWheels():
+            wheel.setRotation(0.0)
+            wheel.setDeltaRotation(0.0)
+            wheel.setSuspensionRelativeVelocity(0.0)
+            wheel.setWheelsSuspensionForce(0.0)
+            wheel.setSkidInfo(1.0)
+        vehicle.resetSuspension()
+    for body in world.getRigidBodies():
+        body.clearForces()
 
 
 class DrivingEnv:
@@ -132,6 +159,7 @@ class DrivingEnv:
     def reset(self, map_seed: int | None = None) -> np.ndarray:
         self.map_seed = self.next_seed() if map_seed is None else int(map_seed)
         obs, _ = self._env.reset(seed=self.map_seed)
+        canonical_physics(self._env)
         self.episode_steps = 0
         self.speed_history.clear()
         self.obs = np.asarray(obs, dtype=np.float32)
@@ -143,6 +171,7 @@ class DrivingEnv:
         self.episode_steps += 1
         self.speed_history.append(float(self._env.agent.speed))
         self.obs = np.asarray(obs, dtype=np.float32)
+        x, y = (float(c) for c in self._env.agent.position)
         return StepResult(
             obs=self.obs,
             reward=float(reward),
@@ -155,6 +184,9 @@ class DrivingEnv:
             out_of_road=bool(info.get("out_of_road", False)),
             info=info,
             speed=self.speed_history[-1],
+            x=x,
+            y=y,
+            heading=float(self._env.agent.heading_theta),
         )
 
     # -- view -------------------------------------------------------------------------

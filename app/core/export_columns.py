@@ -110,6 +110,12 @@ COLUMNS: dict[str, list[ColumnSpec]] = {
           " from the device (the latency plus the wait for the control step; n/a: no latency injection).", "ms"),
         C("speedup", "Simulation speed-up factor in force (simulated time per wall-clock time; n/a: no"
           " latency injection)."),
+        C("pos_x", "Ego car's position after the step: x in MetaDrive's world frame (the map's frame, same for"
+          " every episode on a map seed; n/a: recorded before poses were, or the env reports none).", "m"),
+        C("pos_y", "Ego car's position after the step: y in MetaDrive's world frame (see pos_x).", "m"),
+        C("heading", "Ego car's heading after the step, counter-clockwise from the world x axis"
+          " (MetaDrive heading_theta; n/a as pos_x).", "rad"),
+        C("speed", "Ego car's speed after the step (n/a as pos_x).", "m/s"),
     ],
     "takeovers": [
         *_BLOCK_ID,

@@ -221,7 +221,21 @@ ALTER TABLE steps ADD COLUMN input_age_ms REAL;   -- step time minus that input'
 ALTER TABLE steps ADD COLUMN speedup      REAL;   -- simulation speed-up factor in force
 """
 
-MIGRATIONS: list[str] = [MIGRATION_1, MIGRATION_2]
+def _add_step_pose() -> str:
+    """Issue 15: the ego car's pose after every step, so a recorded episode can be replayed and verified.
+
+    NULL in rows recorded before this migration (and where the env reports no pose): such episodes are
+    re-simulated without the check (app.core.replay says so).
+    """
+    return """
+ALTER TABLE steps ADD COLUMN pos_x   REAL;   -- ego position after the step, MetaDrive world x (m)
+ALTER TABLE steps ADD COLUMN pos_y   REAL;   -- ego position after the step, MetaDrive world y (m)
+ALTER TABLE steps ADD COLUMN heading REAL;   -- ego heading after the step (rad)
+ALTER TABLE steps ADD COLUMN speed   REAL;   -- ego speed after the step (m/s)
+"""
+
+
+MIGRATIONS: list[str] = [MIGRATION_1, MIGRATION_2, _add_step_pose()]
 """MIGRATIONS[i] upgrades schema version i to i + 1."""
 
 SCHEMA_VERSION = len(MIGRATIONS)

@@ -9,7 +9,8 @@ with ``record_all``. Use one of the two, not both, or events are written twice
 Event types are matched by class name, so this module does not import agsa.loop
 and works with any object carrying the contract's fields:
 
-* ``StepRecord`` -> one buffered step row (committed within a second);
+* ``StepRecord`` -> one buffered step row (committed within a second), with the car's pose
+  (``x``, ``y``, ``heading``, ``speed``; NULL where the env reports none) for replay;
 * ``AppliedInput`` (app.core.devices.latency, what ``ParticipantInput.step`` returns) -> its
   ``latency_ms``, ``input_age_ms`` and ``speedup`` go into the *next* step row of the same
   batch (the app emits it ahead of the step's events); without one those columns stay NULL
@@ -85,7 +86,8 @@ class Recorder:
     def _on_StepRecord(self, ev: Any) -> None:  # noqa: N802 - event class name
         row = {k: getattr(ev, k, None) for k in (
             "episode", "map_seed", "controller", "agent_action", "executed_action", "gate_tendency", "gate_q0",
-            "gate_q1", "cost", "reward", "success", "route_completion", "done")}
+            "gate_q1", "cost", "reward", "success", "route_completion", "done", "heading", "speed")}
+        row["pos_x"], row["pos_y"] = getattr(ev, "x", None), getattr(ev, "y", None)
         row["env_step"] = self._last_step = self._step(ev)
         if self._step_input is not None:
             row.update(self._step_input)

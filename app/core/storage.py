@@ -53,7 +53,7 @@ DEFAULT_ID_PATTERN = r"^P[0-9]{3,6}$"
 _STEP_COLS = (
     "block_id", "env_step", "episode", "map_seed", "t_mono", "controller", "agent_steer", "agent_throttle",
     "exec_steer", "exec_throttle", "gate_tendency", "gate_q0", "gate_q1", "cost", "reward", "success",
-    "route_completion", "done", "latency_ms", "input_age_ms", "speedup",
+    "route_completion", "done", "latency_ms", "input_age_ms", "speedup", "pos_x", "pos_y", "heading", "speed",
 )
 _INSERT_STEP = f"INSERT OR REPLACE INTO steps ({', '.join(_STEP_COLS)}) VALUES ({', '.join('?' * len(_STEP_COLS))})"  # noqa: S608 - constant column list
 
@@ -78,6 +78,14 @@ def _pair(action: Any) -> tuple[float | None, float | None]:
 
 def _opt_float(x: Any) -> float | None:
     return None if x is None else float(x)
+
+
+def _finite(x: Any) -> float | None:
+    """A float, or None for a missing or NaN value (the env reported no pose)."""
+    if x is None:
+        return None
+    v = float(x)
+    return None if v != v else v
 
 
 class StudyStore:
@@ -326,6 +334,7 @@ class StudyStore:
 
         ``latency_ms``, ``input_age_ms`` and ``speedup`` (the participant's input under injected
         latency, ``AppliedInput.as_record()``) are optional; missing ones are stored as NULL.
+        So is the pose: ``pos_x``/``pos_y`` (or a StepRecord's ``x``/``y``), ``heading``, ``speed``.
         """
         now = time.monotonic()
         agent = _pair(_get(rec, "agent_action"))
@@ -341,6 +350,9 @@ class StudyStore:
             # Remote-operation effects (AppliedInput.as_record()); absent = none injected -> NULL.
             _opt_float(_get(rec, "latency_ms")), _opt_float(_get(rec, "input_age_ms")),
             _opt_float(_get(rec, "speedup")),
+            # The ego pose after the step (issue 15, replay); NaN or absent -> NULL.
+            _finite(_get(rec, "pos_x", _get(rec, "x"))), _finite(_get(rec, "pos_y", _get(rec, "y"))),
+            _finite(_get(rec, "heading")), _finite(_get(rec, "speed")),
         )
         with self._lock:
             self._steps.append(row)
