@@ -7,6 +7,7 @@
     python main.py report ...      HTML report with plots and Table 4/5 shapes
     python main.py session ...     a headless study session with a simulated participant, into the database
     python main.py benchmark ...   the comparison grid of conditions x participants x seeds
+    python main.py replay ...      re-simulate a recorded episode and verify it (video, figure)
     python main.py screenshots ... PNGs of every screen of the app
 
 Each subcommand lives in its own module exposing ``add_arguments(parser)`` and
@@ -31,6 +32,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "report": ("app.core.commands.report", "write an HTML report of the study database"),
     "session": ("app.core.commands.session", "run a headless study session (simulated participant) into the database"),
     "benchmark": ("app.core.commands.benchmark", "run the comparison grid of conditions"),
+    "replay": ("app.core.commands.replay", "re-simulate a recorded episode, verify it, render video and figure"),
     "screenshots": ("app.ui.screenshots", "write PNGs of every screen of the app"),
 }
 
