@@ -1,4 +1,4 @@
-"""The study application's window: start screen, the participant's screens, the dashboard.
+"""The study application's window: start screen, the participant's screens, the dashboard, the review.
 
 The window only shows screens and wires signals; notices meant for the operator go to the
 dashboard, not the participant's screen (``UiSettings.operator_notices_on_participant_screen``); the session's sequence is ``SessionFlow``
@@ -25,6 +25,7 @@ from app.ui.dashboard import Dashboard
 from app.ui.driving_controller import DrivingController
 from app.ui.driving_screen import DrivingScreen
 from app.ui.keys import key_label
+from app.ui.review_screen import ReviewScreen
 from app.ui.session_flow import SessionFlow
 from app.ui.settings import UiSettings
 from app.ui.start_screen import NewSessionRequest, StartScreen
@@ -77,9 +78,12 @@ class MainWindow(QMainWindow):
         self.start_screen.sig_resume.connect(self.resume_session)
         self.start_screen.sig_export.connect(self.export)
         self.start_screen.sig_report.connect(self.report)
+        self.start_screen.sig_review.connect(self.show_review)
         self.stack.addWidget(self.start_screen)
         self.driving = DrivingScreen(self.keyboard)
         self.stack.addWidget(self.driving)
+        self.review: ReviewScreen | None = None
+        """The operator's review screen, built on first use (reachable from the start screen only)."""
         self._flow_widget: QWidget | None = None
         self.screen_name = "start"
         # Wheel/CAN buttons on the screens outside driving (where nobody else polls the device).
@@ -100,7 +104,10 @@ class MainWindow(QMainWindow):
 
     def env_for(self, protocol: Any) -> Any:
         """The one simulator of this process, rebuilt only when the protocol's maps differ."""
-        cfg = protocol.env_config()
+        return self.env_for_config(protocol.env_config())
+
+    def env_for_config(self, cfg: Any, split: str | None = None) -> Any:
+        """``env_for`` by map configuration; ``split`` switches to the training or test maps."""
         if self._env is not None and self._env.cfg != cfg:
             self._env.close()
             self._env = None
@@ -108,6 +115,8 @@ class MainWindow(QMainWindow):
             from agsa.sim.env import DrivingEnv
 
             self._env = DrivingEnv(cfg, split="train", seed=self.seed)
+        if split is not None:
+            self._env.use_split(split)
         return self._env
 
     def toggle_full_screen(self) -> None:
@@ -269,6 +278,30 @@ class MainWindow(QMainWindow):
         self.stack.setCurrentWidget(self.start_screen)
         self.screen_name = "start"
 
+    # -- review (operator only) -------------------------------------------------------------------
+    def show_review(self) -> ReviewScreen | None:
+        """The review screen; refused while a session runs (the participant's screens never show it)."""
+        if self.flow is not None:
+            self.start_screen.status.setText("Finish or interrupt the running session before reviewing episodes.")
+            return None
+        if self.review is None:
+            self.review = ReviewScreen(self.store, self.env_for_config)
+            self.review.sig_back.connect(self.leave_review)
+            self.stack.addWidget(self.review)
+        self.review.refresh()
+        self.stack.setCurrentWidget(self.review)
+        self.screen_name = "review"
+        self.review.setFocus(Qt.OtherFocusReason)
+        return self.review
+
+    def leave_review(self) -> None:
+        if self.review is not None:
+            self.review.close_episode()
+        if self._env is not None:
+            self._env.use_split("train")  # where a session expects it
+        self.stack.setCurrentWidget(self.start_screen)
+        self.screen_name = "start"
+
     # -- export / report ------------------------------------------------------------------------
     def _out_dir(self, kind: str) -> Path:
         """A new folder next to the database, e.g. data/exports/20261213-120501 (never overwritten)."""
@@ -340,6 +373,8 @@ class MainWindow(QMainWindow):
             self.flow.backend.close()
             self.flow = None
         self.idle_timer.stop()
+        if self.review is not None:
+            self.review.close_episode()
         self.dashboard.timer.stop()
         self.dashboard.close()
         self.sound.close()

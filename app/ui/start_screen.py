@@ -1,4 +1,4 @@
-"""The operator's start screen: new participant, resume, export, withdraw, report.
+"""The operator's start screen: new participant, resume, export, withdraw, report, review.
 
 Reads and writes only through the study core (``StudyStore``, ``load_protocol``). The next
 free participant number is suggested as an ID matching the protocol's pattern; a wrong
@@ -69,6 +69,8 @@ class StartScreen(QWidget):
     """(session_id): resume an interrupted session."""
     sig_export = Signal()
     sig_report = Signal()
+    sig_review = Signal()
+    """Open the review screen (replay recorded episodes); operator only."""
     sig_withdrawn = Signal(str)
     """(participant_id): a participant was withdrawn (data deleted, tombstone kept)."""
 
@@ -151,8 +153,11 @@ class StartScreen(QWidget):
         self.export_button.clicked.connect(self.sig_export)
         self.report_button = QPushButton("Open re&port")
         self.report_button.clicked.connect(self.sig_report)
+        self.review_button = QPushButton("Re&view episodes")
+        self.review_button.clicked.connect(self.sig_review)
         row.addWidget(self.export_button)
         row.addWidget(self.report_button)
+        row.addWidget(self.review_button)
         right.addLayout(row)
         self.status = QLabel("")
         self.status.setObjectName("hint")
@@ -186,6 +191,7 @@ class StartScreen(QWidget):
             self.participants.addItem(item)
         self.resume_button.setEnabled(self.interrupted.count() > 0)
         self.withdraw_button.setEnabled(self.participants.count() > 0)
+        self.review_button.setEnabled(self.participants.count() > 0)
 
     def refresh_suggestion(self) -> None:
         proto = self.protocol

@@ -42,6 +42,8 @@ class ViewState:
     """Top-left caption, e.g. 'Practice' or 'Block 2 of 3'."""
     footer: str = ""
     """Bottom key hints."""
+    badge: str = ""
+    """Top badge text; '' = who drives, as the participant is told ('YOU ARE DRIVING' ...)."""
 
 
 class SimView(QWidget):
@@ -87,12 +89,12 @@ class SimView(QWidget):
             p.setPen(theme.qcolor(theme.MUTED))
             p.drawText(scene, Qt.AlignCenter, "Loading the road ...")
         human = s.controller == "human"
-        colour = theme.HUMAN if human else theme.AGENT
+        colour = theme.HUMAN if human else (theme.ALERT if s.controller == "alert" else theme.AGENT)
         # control badge: a coloured frame around the scene and a label
         p.setPen(QPen(theme.qcolor(colour), 6))
         p.setBrush(Qt.NoBrush)
         p.drawRect(scene.adjusted(3, 3, -3, -3))
-        label = "YOU ARE DRIVING" if human else ("AGENT ASKS FOR HELP" if s.banner else "AGENT IS DRIVING")
+        label = s.badge or ("YOU ARE DRIVING" if human else ("AGENT ASKS FOR HELP" if s.banner else "AGENT IS DRIVING"))
         p.setFont(theme.font(theme.BASE_PT + 4, bold=True))
         bw = max(340, p.fontMetrics().horizontalAdvance(label) + 48)
         badge = QRectF(scene.center().x() - bw / 2, scene.top() + 12, bw, 48)
