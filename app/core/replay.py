@@ -210,6 +210,13 @@ def load_episode(store: StudyStore, participant_id: str, block_index: int, episo
     """Read one recorded episode with its takeovers, answers and pauses."""
     ses = find_session(store, participant_id, session_number)
     blk = find_block(store, ses, block_index, attempt)
+    return load_block_episode(store, ses, blk, episode)
+
+
+def load_block_episode(store: StudyStore, ses: dict[str, Any], blk: dict[str, Any], episode: int
+                       ) -> RecordedEpisode:
+    """``load_episode`` for a session and block row already found."""
+    participant_id, block_index = ses["participant_id"], blk["block_index"]
     steps = store.query("SELECT * FROM steps WHERE block_id = ? AND episode = ? ORDER BY env_step",
                         (blk["block_id"], int(episode)))
     if not steps:

@@ -149,6 +149,50 @@ def plot_trajectory(pick: tuple[rd.BlockMetrics, int] | None, out: Path, figures
     return caption
 
 
+def plot_tendency_maps(store: StudyStore, blocks: list[rd.BlockMetrics], out: Path, figures: list[str]
+                       ) -> list[dict[str, str]]:
+    """Per condition block, the gate's tendency along one episode's trajectory on the map (Fig. 2 / 7).
+
+    The episode shown is the block's (last attempt's) episode with the most takeovers, ties to the
+    longest; its positions are the recorded poses (blocks recorded before poses are skipped). The
+    map's lanes come from the simulator on the episode's seed (``app.core.replay_media``)."""
+    from app.core import replay as rp
+    from app.core.replay_media import road_edges, tendency_map
+
+    maps: list[dict[str, str]] = []
+    env = None
+    try:
+        for b in blocks:
+            bid = b.block_ids[-1]
+            eps = [e for e in rp.episodes_of_block(store, bid) if e["steps"] > 1]
+            if not eps:
+                continue
+            pick = max(eps, key=lambda e: (e["takeovers"], e["steps"]))
+            blk = store.query_one("SELECT * FROM blocks WHERE block_id = ?", (bid,))
+            ses = store.session(b.session_id)
+            try:
+                rec = rp.load_block_episode(store, ses, blk, pick["episode"])  # type: ignore[arg-type]
+            except UserError:
+                continue
+            if not rec.has_pose:
+                continue
+            try:
+                env = rp.make_env(rec.env_config, rec.split, env)
+                env.reset(rec.map_seed)
+                edges = road_edges(env)
+            except Exception:  # noqa: BLE001 - no simulator here: the trajectory without its lanes
+                edges = []
+            name = f"tendency_map_block{bid}.png"
+            tendency_map(rec, edges, out / name, dpi=DPI)
+            figures.append(name)
+            maps.append({"src": name, "caption": f"{rec.label}: {len(rec)} steps, {len(rec.takeovers)} takeovers"
+                         f"{'' if edges else ' (map lanes unavailable)'}"})
+    finally:
+        if env is not None:
+            env.close()
+    return maps
+
+
 def plot_questionnaires(store: StudyStore, conds: list[str], out: Path, figures: list[str]) -> None:
     """The paper's three items per condition: mean ± std with the individual answers; raw TLX if asked."""
     vals = rd.questionnaire_values(store, AGSA_3ITEM.id)
@@ -203,6 +247,7 @@ def write_report(store: StudyStore, out: str | Path, block_id: int | None = None
     plot_attention(blocks, conds, out, figures)
     caption = plot_trajectory(rd.pick_trajectory(blocks, block_id, episode), out, figures)
     plot_questionnaires(store, conds, out, figures)
+    maps = plot_tendency_maps(store, blocks, out, figures)
     participants = store.participants()
     ctx = {
         "generated": utc_now(), "version": app_version(), "db": html.escape(str(store.path)),
@@ -212,6 +257,7 @@ def write_report(store: StudyStore, out: str | Path, block_id: int | None = None
         "protocols": sorted({(s["protocol_name"], s["protocol_sha256"][:12]) for s in store.sessions()}),
         "table4": rd.table4(blocks), "table5": rd.table5(store), "trajectory_caption": caption,
         "tlx": {c: rd.fmt_ms(rd.mean_std(v), 1) for c, v in sorted(rd.raw_tlx(store).items())},
+        "maps": maps,
     }
     (out / "index.html").write_text(_ENV.from_string(_TEMPLATE).render(**ctx), encoding="utf-8")
     return ReportResult(out=out, figures=figures)
@@ -262,5 +308,11 @@ agent alone on the held-out maps (the block's last evaluation).</p>
 <p>{{ trajectory_caption }}. Shaded: the participant drove; triangles: safety cost (cf. the paper's Fig. 2 and 7).</p>
 <img src="gating_trajectory.png" alt="gating tendency along a trajectory">
 <h2>Questionnaires per condition</h2><img src="questionnaires.png" alt="questionnaire results">
+{% if maps %}<h2>Gating tendency on the map, one episode per block</h2>
+<p>The gate's intervention tendency along the recorded trajectory (colour, 0-1), the participant's segments
+(grey band), takeover requests (circles) and safety costs (crosses), cf. the paper's Fig. 2 and 7. Each
+episode can be replayed and verified with <code>main.py replay</code> or on the app's review screen.</p>
+{% for m in maps %}<p>{{ m.caption }}</p><img src="{{ m.src }}" alt="tendency on the map">
+{% endfor %}{% endif %}
 </body></html>
 """

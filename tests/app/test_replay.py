@@ -129,3 +129,31 @@ def test_cli_replay_verifies_and_refuses_a_wrong_participant(recorded_study: Pat
     bad = subprocess.run([*base, "--participant", "P042", "--episode", "0"], cwd=ROOT, capture_output=True, text=True,
                          timeout=300)
     assert bad.returncode == 2 and bad.stderr.strip() == "error: participant P042 not found in this database"
+
+
+def test_replay_out_writes_video_and_tendency_map(recorded_study: Path, tmp_path: Path, env) -> None:
+    from app.core.replay_media import write_media
+
+    with StudyStore(recorded_study) as store:
+        rec = load_episode(store, "P001", 1, 0)
+    rp = _replayer(rec, env)
+    res, files = write_media(rp, tmp_path / "media", fps=10, size=240)
+    assert res.ok and [f.name for f in files] == ["episode.mp4", "tendency_map.png"]
+    video = files[0].read_bytes()
+    assert video[4:8] == b"ftyp" and len(video) > 20_000
+    png = files[1].read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20_000
+
+
+def test_report_draws_one_tendency_map_per_block(recorded_study: Path, tmp_path: Path, env) -> None:
+    from app.core.report import write_report
+
+    if env.get("env") is not None:  # the report builds its own simulator (one per process)
+        env["env"].close()
+        env["env"] = None
+    with StudyStore(recorded_study) as store:
+        res = write_report(store, tmp_path / "rep")
+    maps = [f for f in res.figures if f.startswith("tendency_map_block")]
+    assert len(maps) == 1
+    page = (tmp_path / "rep/index.html").read_text()
+    assert f'src="{maps[0]}"' in page and "one episode per block" in page
