@@ -62,7 +62,8 @@ def canonical_physics(env: Any) -> None:
     MetaDrive reuses its Bullet vehicles across episodes and ``reset`` does not reset their wheels
     (rotation, suspension velocity and force, skid): measured, one earlier step on any map moved the
     replayed car by up to 2 cm within 200 steps, 50 earlier steps by up to 30 cm (and changed its costs).
-    With this, a re-run of a recorded episode matches it bit for bit (benchmarks/bench_replay.py).
+    Together with ``num_buffering_objects=0`` (no recycled traffic objects), a re-run of a recorded
+    episode matches it bit for bit, whatever ran before it (benchmarks/bench_replay.py).
     """
     world = env.engine.physics_world.dynamic_world
     for vehicle in world.getVehicles():
@@ -115,6 +116,9 @@ class DrivingEnv:
                 accident_prob=block.accident_prob,
                 horizon=self.cfg.horizon,
                 log_level=logging.ERROR,
+                # Recycled traffic objects keep physics state from earlier episodes (measured: a replay
+                # after other episodes drifted at the first respawned car); spawn every object fresh.
+                num_buffering_objects=0,
             )
         )
         self._split = split
