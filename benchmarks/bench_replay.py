@@ -26,9 +26,9 @@ def db_growth(folder: Path, rows: int) -> tuple[float, float]:
     """(bytes per step row without pose, extra bytes per row with pose), on real sqlite files."""
     import numpy as np
 
+    from app.core.protocol import PROTOCOL_DIR, load_protocol
     from app.core.session import StudySession
     from app.core.storage import StudyStore
-    from app.core.protocol import PROTOCOL_DIR, load_protocol
     from tests.app.study_helpers import step_row
 
     pilot = load_protocol(PROTOCOL_DIR / "pilot.toml")

@@ -113,7 +113,17 @@ class Dashboard(QWidget):
         self.c_attention = self.p_attention.plot(pen=pg.mkPen(theme.HUMAN, width=2))
         self.c_cost = self.p_cost.plot(pen=pg.mkPen(theme.ALERT, width=2))
         self.c_tendency = self.p_tendency.plot(pen=pg.mkPen(theme.AGENT, width=1))
+        # A tendency is a probability: a fixed 0-1 axis (autoscaling made 0.99229-0.99232 look like noise).
+        self.p_tendency.setYRange(0.0, 1.0, padding=0.02)
+        self.p_tendency.enableAutoRange(axis="y", enable=False)
+        self.p_tendency.setMouseEnabled(y=False)
+        self.p_tendency.addLine(y=0.5, pen=pg.mkPen(theme.MUTED, width=1, style=Qt.DashLine))
+        self.loss_empty = pg.TextItem("no updates yet", color=theme.MUTED, anchor=(0.5, 0.5))
+        self.p_loss.addItem(self.loss_empty, ignoreBounds=True)
+        self.loss_empty.setPos(0.5, 0.5)
+        self.p_loss.setRange(xRange=(0, 1), yRange=(0, 1))
         self.loss_curves: dict[str, Any] = {}
+        """Training-loss series name -> its curve (cleared by ``reset``)."""
         lay.addWidget(plots, 1)
         self.reset()
         self.timer = QTimer(self)
@@ -130,9 +140,36 @@ class Dashboard(QWidget):
         self.costs: list[float] = []
         self.tendency: list[float] = []
         self.losses: dict[str, list[float]] = {}
+        for curve in getattr(self, "loss_curves", {}).values():  # a new session or block: drop old curves
+            self.p_loss.removeItem(curve)
+            if self.p_loss.legend is not None:
+                self.p_loss.legend.removeItem(curve)
+        self.loss_curves = {}
         if label:
             self.session_label.setText(label)
         self._dirty = True
+
+    def load_recorded(self, store: Any, block_id: int, label: str = "") -> None:
+        """Show a recorded block as if it had just run (operator review, screenshots): its steps,
+        takeovers, episodes and the trainer's logged losses, read from the study database."""
+        import json
+
+        self.reset(label)
+        for s in store.steps(block_id):
+            self.env_steps += 1
+            self.human_steps += int(s["controller"] == "human")
+            self.cost += float(s["cost"])
+            self.xs.append(self.env_steps)
+            self.attention.append(self.human_steps / self.env_steps)
+            self.costs.append(self.cost)
+            self.tendency.append(float("nan") if s["gate_tendency"] is None else float(s["gate_tendency"]))
+        self.takeovers = len(store.takeovers(block_id))
+        self.episodes = len(store.episodes(block_id))
+        for row in store.query("SELECT stats FROM training_progress WHERE block_id = ? ORDER BY env_step", (block_id,)):
+            self.on_train_stats(json.loads(row["stats"]))
+        self.training_label.setText("Training: recorded block")
+        self._dirty = True
+        self.redraw()
 
     # -- feeds ---------------------------------------------------------------------------------
     def on_events(self, events: list) -> None:
@@ -214,6 +251,9 @@ class Dashboard(QWidget):
         self.c_cost.setData(xs, self.costs[-PLOT_WINDOW:])
         self.c_tendency.setData(xs, self.tendency[-PLOT_WINDOW:], connect="finite")
         palette = [theme.AGENT, theme.HUMAN, theme.OK, theme.ALERT, "#b07cff", "#00c2d1"]
+        self.loss_empty.setVisible(not any(self.losses.values()))
+        if any(self.losses.values()):
+            self.p_loss.enableAutoRange()
         for i, (k, ys) in enumerate(self.losses.items()):
             if k not in self.loss_curves:
                 self.loss_curves[k] = self.p_loss.plot(pen=pg.mkPen(palette[i % len(palette)], width=1), name=k)

@@ -4,7 +4,10 @@ Runs the real application offscreen on a throw-away database and walks one sessi
 key presses: start, consent, instructions, block intro, driving, the takeover alert, the
 participant driving, both takeover questions, the hand-back countdown, pause, a
 questionnaire (the paper's items and NASA-TLX), the dashboard and the closing screen.
-The gate is biased to intervene so the takeover screens appear within seconds.
+The gate is biased to intervene so the takeover screens appear within seconds. Before the
+walk-through a headless session (``RECORDED_STEPS`` steps per block, training on) is recorded
+into the same database; the dashboard and the review screen are also shot on that block, so
+they show a realistic amount of data, not the walk-through's few steps.
 """
 
 from __future__ import annotations
@@ -66,6 +69,28 @@ after_block = ["agsa3item", "nasatlx"]
 """
 
 
+RECORDED_STEPS = 600
+"""Steps per block of the headless session recorded for the dashboard and review shots."""
+
+
+def _record_headless(store, proto_path: Path, tmp: Path, steps: int) -> int:
+    """A headless session (simulated participant) into ``store``; returns its first condition block's id."""
+    from agsa.participants import make_participant
+    from agsa.sim.env import DrivingEnv
+    from app.core.headless_session import HeadlessOptions, run_session
+    from app.core.protocol import load_protocol
+
+    protocol = load_protocol(proto_path)
+    env = DrivingEnv(protocol.env_config(), split="train", seed=0)
+    try:
+        s = run_session(store, protocol, env, make_participant("expert-medium", seed=0),
+                        HeadlessOptions(checkpoint_dir=tmp / "ckpt", block_steps=steps, test_episodes=0),
+                        participant_id="P900")
+    finally:
+        env.close()
+    return next(b["block_id"] for b in store.blocks(s.session_id) if b["kind"] == "condition")
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, required=True, help="folder for the PNGs (created)")
     p.add_argument("--size", default="1400x900", help="window size WxH")
@@ -104,6 +129,7 @@ def run(args: argparse.Namespace) -> int:
     proto = tmp / "screenshots.toml"
     proto.write_text(SHOT_PROTOCOL.format(root=root.as_posix()), encoding="utf-8")
     store = StudyStore(tmp / "shots.sqlite")
+    recorded_block = _record_headless(store, proto, tmp, RECORDED_STEPS)
     w = MainWindow(store, [proto], settings=UiSettings(countdown_tick_ms=400), train=True,
                    confirm=lambda _t, _m: True, seed=0)
     w.resize(w_px, h_px)
@@ -170,7 +196,7 @@ def run(args: argparse.Namespace) -> int:
         shot("pause")
         w.dashboard.resize(1100, 800)
         w.dashboard.redraw()
-        shot("dashboard", w.dashboard)
+        shot("dashboard-first-steps", w.dashboard)
         key(Qt.Key_P, d)
         _wait(app, lambda: not c.paused)
         # finish the block quickly: answer every further takeover
@@ -223,6 +249,20 @@ def run(args: argparse.Namespace) -> int:
                              [Action("Finish", "finish", "F", primary=True)])
         w.show_screen("closing", closing)
         shot("closing")
+        w.flow = None
+        w.dashboard.load_recorded(store, recorded_block, f"P900 · recorded block ({RECORDED_STEPS} steps)")
+        shot("dashboard", w.dashboard)
+        w.stack.setCurrentWidget(w.start_screen)
+        review = w.show_review()
+        blk = store.query_one("SELECT * FROM blocks WHERE block_id = ?", (recorded_block,))
+        from app.core.replay import episodes_of_block
+
+        ep = max(episodes_of_block(store, recorded_block), key=lambda e: (e["takeovers"] >= 2, e["steps"]))
+        review.select("P900", 1, blk["block_index"], ep["episode"])
+        review.open_selected()
+        for _ in range(sum(1 for t in review.rec.takeovers[:2] if t.requested > 0)):
+            review.jump_takeover(+1)  # to the second takeover (the first may start at step 0)
+        shot("review-second-takeover")
     finally:
         w.confirm = lambda _t, _m: True
         w.close()

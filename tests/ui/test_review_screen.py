@@ -96,3 +96,24 @@ def test_review_is_refused_while_a_session_runs(window) -> None:
         assert w.show_review() is None and "running session" in w.start_screen.status.text()
     finally:
         w.flow = None
+
+
+def test_dashboard_tendency_axis_is_fixed_and_losses_say_when_empty(qtbot, themed, recorded_study: Path) -> None:
+    from app.ui.dashboard import Dashboard
+
+    d = Dashboard(10_000)
+    qtbot.addWidget(d)
+    d.redraw()
+    assert d.loss_empty.isVisible()
+    with StudyStore(recorded_study) as store:
+        bid = next(b["block_id"] for b in store.blocks(1) if b["kind"] == "condition")
+        d.load_recorded(store, bid, "P001 · recorded")
+        n = len(store.steps(bid))
+    assert d.env_steps == n and d.takeovers > 10
+    (lo, hi) = d.p_tendency.viewRange()[1]
+    assert -0.05 <= lo <= 0.0 and 1.0 <= hi <= 1.05  # 0-1, whatever the tendency's spread
+    if d.losses:
+        assert not d.loss_empty.isVisible()
+    d.reset("next")
+    d.redraw()
+    assert d.loss_curves == {} and d.loss_empty.isVisible()
