@@ -234,7 +234,21 @@ ALTER TABLE exports ADD COLUMN status TEXT NOT NULL DEFAULT 'complete';   -- par
 ALTER TABLE withdrawals ADD COLUMN partial_exports TEXT NOT NULL DEFAULT '[]';  -- JSON: leftovers not removed
 """
 
-MIGRATIONS: list[str] = [MIGRATION_1, MIGRATION_2, MIGRATION_3]
+def _add_step_pose() -> str:
+    """Issue 15: the ego car's pose after every step, so a recorded episode can be replayed and verified.
+
+    NULL in rows recorded before this migration (and where the env reports no pose): such episodes are
+    re-simulated without the check (app.core.replay says so).
+    """
+    return """
+ALTER TABLE steps ADD COLUMN pos_x   REAL;   -- ego position after the step, MetaDrive world x (m)
+ALTER TABLE steps ADD COLUMN pos_y   REAL;   -- ego position after the step, MetaDrive world y (m)
+ALTER TABLE steps ADD COLUMN heading REAL;   -- ego heading after the step (rad)
+ALTER TABLE steps ADD COLUMN speed   REAL;   -- ego speed after the step (m/s)
+"""
+
+
+MIGRATIONS: list[str] = [MIGRATION_1, MIGRATION_2, MIGRATION_3, _add_step_pose()]
 """MIGRATIONS[i] upgrades schema version i to i + 1."""
 
 SCHEMA_VERSION = len(MIGRATIONS)
