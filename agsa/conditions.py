@@ -119,6 +119,7 @@ register_condition(Condition("agsa", "AGSA (paper §3.5): value gate, r_g = I + 
 
 SELECTIVE_OVERRIDES: dict[str, Any] = {
     "failure_as_takeover": True,
+    "learner_continues_through_takeover": True,
     "gating": {
         "eval_centred": True,
         "missed_takeover_penalty": 1.0,
@@ -134,6 +135,9 @@ something to learn from (BENCHMARKS.md, "AGSA learns to drive"; none is in the p
 - a failure of the learner on a step the gate left to it (a crash, leaving the road: a needed takeover
   missed) costs the gate -1: otherwise a gate whose takeovers cost prefers the crash;
 - the same failure gives the learner r_pi = -1 (failure_as_takeover): otherwise a crash is its best outcome;
+- the learner's -1 before a takeover is bootstrapped where control returns (learner_continues_through_takeover):
+  with the trajectory ended there, a stretch that ends in a takeover is worth -gamma^k whatever its length,
+  and a learner that stands still differs little from one that drives;
 - the gate explores its own action epsilon-greedily, 0.3 decaying to a floor of 0.05 over 5,000 env steps
   (a centred gate that stopped asking never learns where asking pays); an exploratory takeover gives the
   learner no -1 (a coin flip says nothing about its action)."""
