@@ -66,8 +66,6 @@ class SessionBackend:
             self.session = StudySession.resume(store, protocol, session_id)
         self.participant_id = self.session.participant_id
         self.session_id = self.session.session_id
-        self.block_overrides: dict[str, int] = {}
-        """'practice' / 'condition' -> env steps (launch options for demos and tests)."""
 
     @property
     def state(self) -> SessionState:
@@ -102,17 +100,13 @@ class SessionBackend:
             self.store.set_session_state(self.session_id, self.session.state.value, "interrupted")
 
     # -- blocks -------------------------------------------------------------------------------
-    def next_block(self) -> BlockPlan | None:
-        plan = self.session.next_block
-        if plan is None:
-            return None
-        n = self.block_overrides.get(plan.kind)
-        if n is not None and n != plan.env_steps:
-            from dataclasses import replace
+    def set_budgets(self, condition_steps: int | None = None, practice_steps: int | None = None) -> None:
+        """Launch options (demos, tests): the step budgets of the blocks not run yet (None keeps the
+        protocol's); ``practice_steps = 0`` drops the practice block (``StudySession.set_budgets``)."""
+        self.session.set_budgets(condition_steps, practice_steps)
 
-            plan = replace(plan, env_steps=int(n))
-            self.session.plans[self.session.blocks_done] = plan
-        return plan
+    def next_block(self) -> BlockPlan | None:
+        return self.session.next_block
 
     def ensure_env(self) -> Any:
         if self.env is None:
@@ -131,7 +125,6 @@ class SessionBackend:
         from agsa.loop import InteractionLoop
         from agsa.trainer import Trainer
 
-        self.next_block()  # apply launch overrides before the session records the budget
         plan = self.session.start_block()
         env = self.ensure_env()
         cond = get_condition(self.protocol.condition(plan.condition).method_name)

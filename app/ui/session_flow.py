@@ -68,9 +68,8 @@ class SessionFlow(QObject):
 
     # -- sequencing (the study core's state machine decides what comes next) ------------------
     def start(self) -> None:
-        for key, kind in (("practice_steps", "practice"), ("block_steps", "condition")):
-            if self.overrides.get(key) is not None:
-                self.backend.block_overrides[kind] = int(self.overrides[key])
+        # As in the headless session: the budgets of the blocks not run yet; 0 practice steps drop the practice.
+        self.backend.set_budgets(self.overrides.get("block_steps"), self.overrides.get("practice_steps"))
         self.next()
 
     def next(self) -> None:
