@@ -161,14 +161,17 @@ def test_recorder_with_real_metadrive_and_simulated_participant(tmp_path: Path, 
 
         cfg = with_overrides(cfg, {"gating": {"q_init_bias": 2.0}})  # a gate eager to ask, so takeovers occur
         trainer = Trainer(env.obs_dim, env.act_dim, cfg, cond, 0)
-        from agsa.loop import InteractionLoop
+        from agsa.loop import InteractionLoop, LoopState
 
         loop = InteractionLoop(env, trainer.make_agents(0), trainer.buffers, cfg, make_participant("expert-medium", 0),
                                cond)
         rec = Recorder(store, plan.block_id).attach(loop)
         n = 0
-        while loop.stats.env_steps < 200:
-            n += sum(isinstance(e, StepRecord) for e in loop.advance())
+        while loop.stats.env_steps < 200 or loop.state is not LoopState.AGENT:  # end on a finished takeover
+            if loop.state in (LoopState.AGENT, LoopState.HUMAN):
+                n += sum(isinstance(e, StepRecord) for e in loop.advance())
+            else:
+                loop.answer_from_participant()
         rec.detach()
         s.finish_block(loop.stats.env_steps)
         rows = store.steps(plan.block_id)

@@ -26,6 +26,8 @@ def _slowed(protocol_file, extra: str) -> None:
 @pytest.mark.slow
 def test_slowed_alert_coasts_then_times_out_to_the_operator(qtbot, store, protocol_file):
     _slowed(protocol_file, "freeze_during_prompts = false\nalert_slow_rate = 0.5\nprompt_timeout_s = 0.6")
+    # A practice long enough for the coasting alert and a whole segment (a block's budget cuts a segment).
+    protocol_file.write_text(protocol_file.read_text().replace("practice_steps = 10", "practice_steps = 60"))
     w = MainWindow(store, [protocol_file], settings=FAST, seed=1, confirm=lambda _t, _m: True)
     qtbot.addWidget(w)
     w.show()
