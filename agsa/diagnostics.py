@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from agsa.loop import EpisodeEnded, EpisodeStarted, Event, SegmentFinished, StepRecord, TakeoverRequested
+from agsa.events import EpisodeEnded, EpisodeStarted, Event, SegmentFinished, StepRecord, TakeoverRequested
 
 WINDOW_FIELDS = [
     "window_attention_rate",

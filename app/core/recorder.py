@@ -6,8 +6,8 @@ The same recorder serves the desktop app and the headless ``simulate`` command:
 with ``record_all``. Use one of the two, not both, or events are written twice
 (steps are idempotent by (block, env_step); takeovers are not).
 
-Event types are matched by class name, so this module does not import agsa.loop
-and works with any object carrying the contract's fields:
+Events are matched on their types (agsa/events.py, and ``AppliedInput`` of
+app.core.devices.latency); anything else is counted and ignored:
 
 * ``StepRecord`` -> one buffered step row (committed within a second), with the car's pose
   (``x``, ``y``, ``heading``, ``speed``; NULL where the env reports none) for replay;
@@ -24,9 +24,11 @@ and works with any object carrying the contract's fields:
 from __future__ import annotations
 
 import logging
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from typing import Any
 
+from agsa.events import EpisodeEnded, SegmentFinished, StepRecord, TakeoverRequested, TakeoverWithdrawn
+from app.core.devices.latency import AppliedInput
 from app.core.storage import StudyStore
 
 log = logging.getLogger("app.core.recorder")
@@ -35,17 +37,23 @@ log = logging.getLogger("app.core.recorder")
 class Recorder:
     """Routes loop events of one block to the store."""
 
-    def __init__(self, store: StudyStore, block_id: int, step_offset: int = 0) -> None:
+    def __init__(self, store: StudyStore, block_id: int) -> None:
         self.store = store
         self.block_id = block_id
-        self.step_offset = int(step_offset)
-        """Added to env_step (a resumed attempt whose fresh loop counts from 0 continues the checkpoint's count)."""
         self._open_takeover: int | None = None
         self._last_step: int | None = None
         self._step_input: dict[str, float | None] | None = None
         """Remote-operation effects for the next step row (AppliedInput.as_record())."""
         self.counts: dict[str, int] = {}
         self._loop: Any = None
+        self._handlers: dict[type, Callable[[Any], None]] = {
+            StepRecord: self._on_step,
+            AppliedInput: self._on_applied_input,
+            TakeoverRequested: self._on_takeover_requested,
+            TakeoverWithdrawn: self._on_takeover_withdrawn,
+            SegmentFinished: self._on_segment_finished,
+            EpisodeEnded: self._on_episode_ended,
+        }
 
     def attach(self, loop: Any) -> Recorder:
         """Connect to ``loop.sig_event`` (psygnal); returns self."""
@@ -74,76 +82,74 @@ class Recorder:
             k: record.get(k) for k in ("latency_ms", "input_age_ms", "speedup")}
 
     def record(self, event: Any) -> None:
-        kind = type(event).__name__
-        self.counts[kind] = self.counts.get(kind, 0) + 1
-        handler = getattr(self, f"_on_{kind}", None)
+        kind = type(event)
+        self.counts[kind.__name__] = self.counts.get(kind.__name__, 0) + 1
+        handler = self._handlers.get(kind)
         if handler is not None:
             handler(event)
 
-    def _step(self, ev: Any, name: str = "env_step") -> int:
-        return int(getattr(ev, name)) + self.step_offset
-
-    def _on_StepRecord(self, ev: Any) -> None:  # noqa: N802 - event class name
-        row = {k: getattr(ev, k, None) for k in (
-            "episode", "map_seed", "controller", "agent_action", "executed_action", "gate_tendency", "gate_q0",
-            "gate_q1", "cost", "reward", "success", "route_completion", "done", "heading", "speed")}
-        row["pos_x"], row["pos_y"] = getattr(ev, "x", None), getattr(ev, "y", None)
-        row["env_step"] = self._last_step = self._step(ev)
+    def _on_step(self, ev: StepRecord) -> None:
+        row: dict[str, Any] = {
+            "episode": ev.episode,
+            "map_seed": ev.map_seed,
+            "controller": ev.controller,
+            "agent_action": ev.agent_action,
+            "executed_action": ev.executed_action,
+            "gate_tendency": ev.gate_tendency,
+            "gate_q0": ev.gate_q0,
+            "gate_q1": ev.gate_q1,
+            "cost": ev.cost,
+            "reward": ev.reward,
+            "success": ev.success,
+            "route_completion": ev.route_completion,
+            "done": ev.done,
+            "heading": ev.heading,
+            "speed": ev.speed,
+            "pos_x": ev.x,
+            "pos_y": ev.y,
+        }
+        row["env_step"] = self._last_step = int(ev.env_step)
         if self._step_input is not None:
             row.update(self._step_input)
             self._step_input = None
         self.store.add_step(self.block_id, row)
 
-    def _on_AppliedInput(self, ev: Any) -> None:  # noqa: N802
+    def _on_applied_input(self, ev: AppliedInput) -> None:
         self.set_step_input(ev.as_record())
 
-    def _on_TakeoverRequested(self, ev: Any) -> None:  # noqa: N802
-        self._open_takeover = self.store.add_takeover_request(self.block_id, self._step(ev),
-                                                              getattr(ev, "tendency", None))
+    def _on_takeover_requested(self, ev: TakeoverRequested) -> None:
+        self._open_takeover = self.store.add_takeover_request(self.block_id, int(ev.env_step), ev.tendency)
 
-    def _on_TakeoverWithdrawn(self, ev: Any) -> None:  # noqa: N802
+    def _on_takeover_withdrawn(self, ev: TakeoverWithdrawn) -> None:
         if self._open_takeover is not None:
             self.store.withdraw_takeover(self._open_takeover)
             self._open_takeover = None
 
-    def _on_SegmentFinished(self, ev: Any) -> None:  # noqa: N802
-        start = self._first(ev, "start_env_step", "start_step", "start")
-        end = self._first(ev, "end_env_step", "end_step", "end")
+    def _on_segment_finished(self, ev: SegmentFinished) -> None:
         if self._open_takeover is None:
             # A segment without a recorded request (e.g. a human-gated baseline): record both now.
-            self._open_takeover = self.store.add_takeover_request(self.block_id, int(start or 0) + self.step_offset,
-                                                                  None)
+            self._open_takeover = self.store.add_takeover_request(self.block_id, int(ev.start_step), None)
         self.store.finish_takeover(
             self._open_takeover,
-            segment_index=int(self._first(ev, "segment_index", "index", "segment") or 0),
-            start_step=int(start or 0) + self.step_offset,
-            end_step=int(end or 0) + self.step_offset,
-            evaluation=self._first(ev, "evaluation", "I", "i"),
-            evaluation_rt_s=self._first(ev, "evaluation_rt_s", "eval_rt_s", "evaluation_rt"),
-            preference=self._first(ev, "preference", "p"),
-            preference_rt_s=self._first(ev, "preference_rt_s", "pref_rt_s", "preference_rt"),
+            segment_index=int(ev.segment),
+            start_step=int(ev.start_step),
+            end_step=int(ev.end_step),
+            evaluation=ev.evaluation,
+            evaluation_rt_s=ev.evaluation_rt_s,
+            preference=ev.preference,
+            preference_rt_s=ev.preference_rt_s,
         )
         self._open_takeover = None
 
-    def _on_EpisodeEnded(self, ev: Any) -> None:  # noqa: N802
-        f = self._first
-        row = {
+    def _on_episode_ended(self, ev: EpisodeEnded) -> None:
+        self.store.add_episode(self.block_id, {
             "episode": ev.episode,
-            "map_seed": getattr(ev, "map_seed", None),
-            "return_": f(ev, "episodic_return", "return_", "ret", "episode_return"),
-            "cost": f(ev, "episodic_cost", "cost"),
-            "success": getattr(ev, "success", False),
-            "route_completion": getattr(ev, "route_completion", None),
-            "length": getattr(ev, "length", 0),
-            "ended_in_takeover": getattr(ev, "ended_in_takeover", False),
+            "map_seed": ev.map_seed,
+            "return_": ev.episodic_return,
+            "cost": ev.episodic_cost,
+            "success": ev.success,
+            "route_completion": ev.route_completion,
+            "length": ev.length,
+            "ended_in_takeover": ev.ended_in_takeover,
             "env_step": self._last_step,
-        }
-        self.store.add_episode(self.block_id, row)
-
-    @staticmethod
-    def _first(ev: Any, *names: str) -> Any:
-        for n in names:
-            v = getattr(ev, n, None)
-            if v is not None:
-                return v
-        return None
+        })

@@ -14,10 +14,10 @@ from app.core.storage import StudyStore
 from tests.agsa.helpers import ChainEnv, FixedPolicy, ScriptedGate, build, small_config
 
 
-def _run_chain(store: StudyStore, block_id: int, attach: bool, step_offset: int = 0) -> list:
+def _run_chain(store: StudyStore, block_id: int, attach: bool) -> list:
     env = ChainEnv(length=10, danger=(7,), seed=1)
     _, loop, _ = build(env, small_config(), policy=FixedPolicy(0.5), gate=ScriptedGate({2, 6, 7, 12, 20}))
-    rec = Recorder(store, block_id, step_offset=step_offset)
+    rec = Recorder(store, block_id)
     if attach:
         rec.attach(loop)
     events: list = []
@@ -79,15 +79,6 @@ def test_a_takeover_withdrawn_during_a_slowed_alert_is_marked_so(study_store: St
     (tk,) = study_store.takeovers(bid)
     assert (tk["status"], tk["requested_step"], tk["segment_index"]) == ("withdrawn", 2, None)
     assert tk["finished_t_mono"] is not None
-
-
-def test_step_offset_continues_a_resumed_count(study_store: StudyStore, pilot) -> None:
-    s = StudySession.new(study_store, pilot, "P001", "0.1.0")
-    bid = study_store.start_block(s.session_id, 1, "condition", "agsa", 100, attempt=2, start_env_step=500)
-    events = _run_chain(study_store, bid, attach=True, step_offset=500)
-    first = next(e for e in events if isinstance(e, StepRecord))
-    assert study_store.steps(bid)[0]["env_step"] == first.env_step + 500
-    assert study_store.takeovers(bid)[0]["requested_step"] >= 500
 
 
 def test_applied_input_fills_the_latency_columns_of_its_step(study_store: StudyStore, pilot) -> None:
