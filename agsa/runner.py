@@ -9,8 +9,9 @@ rebuilt to switch maps) and at the end, scores the participant driving alone on 
 same test maps, and writes DIR/metrics.json, DIR/learning_curve.csv and
 DIR/checkpoint.pt, DIR/train_log.csv (attention rate, the dynamics instruments of
 agsa/diagnostics.py and the losses every TRAIN_LOG_EVERY steps), DIR/takeovers.csv and
-DIR/diagnostics.png. Training runs inline here at ``updates_per_step`` gradient steps
-per env step; the app runs the same Trainer on a worker thread.
+DIR/diagnostics.png. The block's schedule (updates per step, weight publishing, logging,
+checkpoints, evaluations) is agsa/block.py's ``BlockRunner``, the one the headless session
+and the app drive too; here the updates run inline, in the app on a worker thread.
 """
 
 from __future__ import annotations
@@ -25,19 +26,19 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from agsa.block import TRAIN_LOG_EVERY, BlockHooks, BlockRunner, BlockSchedule
 from agsa.checkpoint import load_checkpoint, save_checkpoint
 from agsa.conditions import get_condition
 from agsa.config import AGSAConfig, EnvConfig, RunConfig
 from agsa.diagnostics import WINDOW_FIELDS, RunDiagnostics, plot_diagnostics
 from agsa.evaluation import EvalSummary, evaluate_participant, evaluate_policy
-from agsa.loop import Event, InteractionLoop, StepRecord
+from agsa.events import Event, StepRecord
+from agsa.loop import InteractionLoop
 from agsa.participants import make_participant
 from agsa.trainer import Trainer
 
 log = logging.getLogger("agsa.runner")
 
-TRAIN_LOG_EVERY = 250
-"""Env steps per row of DIR/train_log.csv (attention rate and losses over training)."""
 TRAIN_LOG_FIELDS = [
     "env_step",
     "wall_seconds",
@@ -141,7 +142,6 @@ def run_simulation(
     trainer = Trainer(env.obs_dim, env.act_dim, cfg, condition, spec.seed)
     agents = trainer.make_agents(spec.seed)
     loop = InteractionLoop(env, agents, trainer.buffers, cfg, participant, condition)
-    loop.step_limit = spec.env_steps
     curve: list[dict[str, Any]] = []
     if spec.resume is not None:
         extra = load_checkpoint(spec.resume, trainer, loop)
@@ -184,83 +184,40 @@ def run_simulation(
         curve.append(row)
         return row
 
-    bar = _progress(spec, loop.stats.env_steps)
     run = spec.run
-    next_eval = (loop.stats.env_steps // run.eval_every + 1) * run.eval_every if run.eval_every > 0 else None
-    next_ckpt = (
-        (loop.stats.env_steps // run.checkpoint_every + 1) * run.checkpoint_every if run.checkpoint_every > 0 else None
-    )
-    owed = 0.0
-    since_publish = 0
     # Written row by row (flushed) so a long run can be watched while it trains.
     log_fh = (out / "train_log.csv").open("a" if spec.resume else "w", newline="")
     log_writer = csv.DictWriter(log_fh, fieldnames=TRAIN_LOG_FIELDS, restval="")
     if log_fh.tell() == 0:
         log_writer.writeheader()
-    diag = RunDiagnostics()
     if spec.resume is None and (out / "takeovers.csv").exists():
         (out / "takeovers.csv").unlink()  # a fresh run's takeovers only
-    last_stats: dict[str, float] = {}
-    last_eval = "-"
-    t_train = time.perf_counter()
-    while loop.stats.env_steps < spec.env_steps:
-        events = loop.advance()
-        n_steps = sum(isinstance(e, StepRecord) for e in events)
-        if n_steps:
-            owed += n_steps * cfg.updates_per_step
-            n = int(owed)
-            if n:
-                st = trainer.train(n)
-                last_stats = {**st.learner, **st.gate, **st.reward_model} or last_stats
-                owed -= n
-        for e in events:
-            diag.on_event(e)
-        if n_steps:
-            if diag.window_steps >= TRAIN_LOG_EVERY:
-                s_ = loop.stats
-                known = {k: round(v, 5) for k, v in last_stats.items() if k in TRAIN_LOG_FIELDS}
-                other = {k: round(v, 5) for k, v in last_stats.items() if k not in TRAIN_LOG_FIELDS}
-                log_writer.writerow({
-                    "env_step": s_.env_steps,
-                    "wall_seconds": round(time.perf_counter() - t_start, 2),
-                    "attention_rate": human_involvement(s_, condition.human_gated) / max(1, s_.env_steps),
-                    "takeovers": s_.takeovers,
-                    "train_safety_cost": s_.total_cost,
-                    "episodes": s_.episodes_done,
-                    **diag.row(s_),
-                    **known,
-                    "other_stats": json.dumps(other) if other else "",
-                })
-                log_fh.flush()
-                diag.write_takeovers(out / "takeovers.csv", append=True)
-            since_publish += n_steps
-            if since_publish >= run.publish_every:
-                loop.load_weights(trainer.publish())
-                since_publish = 0
-            if bar is not None:
-                bar.update(n_steps)
-        if loop.at_episode_boundary:
-            # Not at the budget's last boundary: the final evaluation below is that step's row
-            # (evaluating here too wrote two rows for one env step).
-            if next_eval is not None and next_eval <= loop.stats.env_steps < spec.env_steps:
-                clock.train += time.perf_counter() - t_train
-                row = curve_row(evaluate(run.eval_episodes))
-                last_eval = f"succ {row['test_success_rate']:.2f} ret {row['test_episodic_return']:.0f}"
-                next_eval = (loop.stats.env_steps // run.eval_every + 1) * run.eval_every
-                t_train = time.perf_counter()
-            if next_ckpt is not None and loop.stats.env_steps >= next_ckpt:
-                save_checkpoint(out / "checkpoint.pt", trainer, loop, {"curve": curve})
-                next_ckpt = (loop.stats.env_steps // run.checkpoint_every + 1) * run.checkpoint_every
-        if bar is not None and n_steps:
-            s = loop.stats
-            bar.set_postfix_str(
-                f"takeovers {s.takeovers} attn {human_involvement(s, condition.human_gated) / max(1, s.env_steps):.2f} "
-                f"eval {last_eval}",
-                refresh=False,
-            )
-    clock.train += time.perf_counter() - t_train
-    if bar is not None:
-        bar.close()
+    hooks = _RunHooks(out, loop, condition.human_gated, log_writer, log_fh, _progress(spec, loop.stats.env_steps),
+                      t_start)
+
+    def evaluate_due() -> None:
+        clock.train += time.perf_counter() - hooks.t_train
+        row = curve_row(evaluate(run.eval_episodes))
+        hooks.last_eval = f"succ {row['test_success_rate']:.2f} ret {row['test_episodic_return']:.0f}"
+        hooks.t_train = time.perf_counter()
+
+    hooks.on_evaluate = evaluate_due
+    hooks.on_checkpoint = lambda: save_checkpoint(out / "checkpoint.pt", trainer, loop, {"curve": curve})
+    schedule = BlockSchedule(
+        env_steps=spec.env_steps,
+        updates_per_step=cfg.updates_per_step,
+        publish_every=run.publish_every,
+        log_every=TRAIN_LOG_EVERY,
+        checkpoint_every=run.checkpoint_every,
+        eval_every=run.eval_every,
+        answer_at_budget=False,
+    )
+    hooks.t_train = time.perf_counter()
+    BlockRunner.inline(loop, trainer, schedule, hooks).run()
+    clock.train += time.perf_counter() - hooks.t_train
+    if hooks.bar is not None:
+        hooks.bar.close()
+    diag = hooks.diag
 
     final = evaluate(run.final_eval_episodes)
     curve_row(final)
@@ -320,6 +277,57 @@ def run_simulation(
         log.warning("diagnostics figure not written: %s", exc)
     log.info("wrote %s", out / "metrics.json")
     return metrics
+
+
+class _RunHooks(BlockHooks):
+    """simulate's side of the schedule: the dynamics instruments, train_log.csv rows, the progress bar."""
+
+    def __init__(self, out: Path, loop: InteractionLoop, human_gated: bool, writer: csv.DictWriter, fh: Any,
+                 bar: Any, t_start: float) -> None:
+        self.out, self.loop, self.human_gated = out, loop, human_gated
+        self.writer, self.fh, self.bar, self.t_start = writer, fh, bar, t_start
+        self.diag = RunDiagnostics()
+        self.last_eval = "-"
+        self.t_train = 0.0
+        self.on_evaluate: Callable[[], None] = lambda: None
+        self.on_checkpoint: Callable[[], Any] = lambda: None
+
+    def evaluate(self) -> None:
+        self.on_evaluate()
+
+    def checkpoint(self) -> None:
+        self.on_checkpoint()
+
+    def events(self, events: list[Event]) -> None:
+        for e in events:
+            self.diag.on_event(e)
+        n = sum(isinstance(e, StepRecord) for e in events)
+        if self.bar is not None and n:
+            s = self.loop.stats
+            self.bar.update(n)
+            self.bar.set_postfix_str(
+                f"takeovers {s.takeovers} attn {human_involvement(s, self.human_gated) / max(1, s.env_steps):.2f} "
+                f"eval {self.last_eval}",
+                refresh=False,
+            )
+
+    def log(self, env_step: int, stats: dict[str, float]) -> None:
+        s_ = self.loop.stats
+        known = {k: round(v, 5) for k, v in stats.items() if k in TRAIN_LOG_FIELDS}
+        other = {k: round(v, 5) for k, v in stats.items() if k not in TRAIN_LOG_FIELDS}
+        self.writer.writerow({
+            "env_step": s_.env_steps,
+            "wall_seconds": round(time.perf_counter() - self.t_start, 2),
+            "attention_rate": human_involvement(s_, self.human_gated) / max(1, s_.env_steps),
+            "takeovers": s_.takeovers,
+            "train_safety_cost": s_.total_cost,
+            "episodes": s_.episodes_done,
+            **self.diag.row(s_),
+            **known,
+            "other_stats": json.dumps(other) if other else "",
+        })
+        self.fh.flush()
+        self.diag.write_takeovers(self.out / "takeovers.csv", append=True)
 
 
 def _participant_alone(spec: SimulationSpec, run: RunConfig, score: Callable[[], EvalSummary]) -> dict[str, Any]:

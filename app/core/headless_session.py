@@ -2,9 +2,10 @@
 
 The same ``StudySession`` state machine the app drives, with the real interaction
 loop, trainer and recorder: consent -> instructions -> practice -> the condition
-blocks in the participant's counterbalanced order (training inline, a checkpoint
-every ``blocks.checkpoint_every`` steps at an episode boundary, the learning agent
-evaluated alone on the held-out maps at the end of each block) -> questionnaires
+blocks in the participant's counterbalanced order (each built and scheduled by
+app/core/study_block.py and agsa/block.py exactly as in the app, training inline, a
+checkpoint every ``blocks.checkpoint_every`` steps at an episode boundary, the learning
+agent evaluated alone on the held-out maps at the end of each block) -> questionnaires
 -> closing. It fills a database exactly as a lab session would, so export, report,
 crash-resume and withdrawal can be exercised end to end without a person.
 
@@ -21,7 +22,6 @@ count continues from the checkpoint and the recorder needs no offset).
 
 from __future__ import annotations
 
-import hashlib
 import logging
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -30,12 +30,11 @@ from typing import Any
 
 import numpy as np
 
-from agsa.config import RunConfig
 from app.core.protocol import Protocol
 from app.core.questionnaires import Answer, Instrument, make_answer
-from app.core.recorder import Recorder
 from app.core.session import BlockPlan, SessionState, StudySession
 from app.core.storage import StudyStore
+from app.core.study_block import evaluation_summary, open_block
 from app.core.version import app_version
 
 log = logging.getLogger("app.core.headless_session")
@@ -70,9 +69,7 @@ def driving_evaluator(env: Any, policy: Callable[[np.ndarray], np.ndarray], epis
 
     s = evaluate_policy(env, policy, episodes)
     env.use_split("train")
-    return {"episodes": s.episodes, "return_mean": s.episodic_return, "return_std": s.episodic_return_std,
-            "cost_mean": s.episodic_cost, "cost_std": s.episodic_cost_std, "success_rate": s.success_rate,
-            "route_completion_mean": s.route_completion}
+    return evaluation_summary(s)
 
 
 def simulated_answers(inst: Instrument, rng: np.random.Generator, outcome: dict[str, float]) -> list[Answer]:
@@ -97,80 +94,35 @@ def run_block(store: StudyStore, protocol: Protocol, session: StudySession, plan
     """Run one started block to its budget; returns the outcomes the simulated answers lean on."""
     import torch
 
-    from agsa.checkpoint import load_checkpoint, save_checkpoint
-    from agsa.conditions import get_condition
-    from agsa.loop import InteractionLoop, LoopState, StepRecord
-    from agsa.trainer import Trainer
-
     torch.set_num_threads(1)
-    assert plan.block_id is not None
-    cond = get_condition(protocol.condition(plan.condition).method_name)
-    cfg = cond.config(protocol.agsa_config(plan.condition))
-    seed = opts.seed * 1000 + plan.index
-    trainer = Trainer(env.obs_dim, env.act_dim, cfg, cond, seed)
-    loop = InteractionLoop(env, trainer.make_agents(seed), trainer.buffers, cfg, participant, cond)
-    loop.step_limit = plan.env_steps  # a takeover at the budget is cut there: the block ends exactly on it
-    if plan.checkpoint:
-        load_checkpoint(plan.checkpoint["path"], trainer, loop)
-    rec = Recorder(store, plan.block_id).attach(loop)
-    train = plan.kind == "condition"
     every = opts.checkpoint_every or protocol.model.blocks.checkpoint_every
-    next_ckpt = (loop.stats.env_steps // every + 1) * every
-    publish_every = RunConfig().publish_every
-    owed, since_publish, since_progress = 0.0, 0, 0
-    try:
-        while True:
-            if loop.stats.env_steps >= plan.env_steps:
-                # Budget reached: the loop cut any segment there (step_limit); answer its questions.
-                if loop.state is LoopState.AGENT:
-                    break
-                if loop.state is not LoopState.HUMAN:
-                    loop.answer_from_participant()
-                    continue
-            events = loop.advance()
-            n = sum(isinstance(e, StepRecord) for e in events)
-            if opts.stop_after_env_steps is not None and loop.stats.env_steps >= opts.stop_after_env_steps:
+    block = open_block(store, protocol, session.session_id, session.participant_id, plan, env, participant,
+                       opts.seed, opts.checkpoint_dir, every, inline=True)
+    loop = block.loop
+    if opts.stop_after_env_steps is not None:
+        stop_at = opts.stop_after_env_steps
+
+        def crash(_events: list[Any]) -> None:
+            if loop.stats.env_steps >= stop_at:
                 raise SessionStopped(f"stopped at env step {loop.stats.env_steps}")
-            if not n or not train:
-                continue
-            owed += n * cfg.updates_per_step
-            if int(owed):
-                stats = trainer.train(int(owed))
-                owed -= int(owed)
-                since_progress += n
-                if since_progress >= 200:
-                    store.add_training_progress(plan.block_id, loop.stats.env_steps,
-                                                {**stats.learner, **stats.gate, **stats.reward_model})
-                    since_progress = 0
-            since_publish += n
-            if since_publish >= publish_every:
-                loop.load_weights(trainer.publish())
-                since_publish = 0
-            if loop.at_episode_boundary and loop.stats.env_steps >= next_ckpt:
-                _checkpoint(store, session, plan, trainer, loop, opts, save_checkpoint)
-                next_ckpt = (loop.stats.env_steps // every + 1) * every
+
+        block.hooks.on_events = crash
+    block.recorder.attach(loop)
+    try:
+        block.runner.run()
     finally:
-        rec.detach()
+        block.recorder.detach()
     s = loop.stats
     outcome = {"human_share": s.human_steps / max(1, s.env_steps), "success_rate": 0.0}
     episodes = opts.test_episodes if opts.test_episodes is not None else protocol.model.blocks.test_episodes
-    if train and episodes > 0:
-        ckpt = _checkpoint(store, session, plan, trainer, loop, opts, save_checkpoint) if loop.at_episode_boundary \
-            else None
+    if block.train and episodes > 0:
+        ckpt = block.final_checkpoint()
         summary = evaluator(env, lambda o: loop.agents.policy.act(o, explore=False), episodes)
+        assert plan.block_id is not None
         store.add_evaluation(plan.block_id, summary, checkpoint_id=ckpt)
         outcome["success_rate"] = float(summary.get("success_rate") or 0.0)
     session.finish_block(s.env_steps)
     return outcome
-
-
-def _checkpoint(store: StudyStore, session: StudySession, plan: BlockPlan, trainer: Any, loop: Any,
-                opts: HeadlessOptions, save: Callable[..., Path]) -> int:
-    name = (f"{session.participant_id}_ses{session.session_id}_b{plan.index}_a{plan.attempt}"
-            f"_{loop.stats.env_steps}.pt")
-    path = save(Path(opts.checkpoint_dir) / name, trainer, loop)
-    digest = hashlib.sha256(path.read_bytes()).hexdigest()
-    return store.add_checkpoint(plan.block_id, loop.stats.env_steps, path, [session.session_id], sha256=digest)
 
 
 def run_session(store: StudyStore, protocol: Protocol, env: Any, participant: Any, opts: HeadlessOptions,
