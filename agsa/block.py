@@ -11,13 +11,14 @@ loop's caller hands it the events of every loop call (``after``); the runner the
 - publishes the trainer's weights to the acting side every ``publish_every`` env steps, after
   the updates owed for those steps (the executor does it once they have run);
 - logs the latest training stats every ``log_every`` env steps (``BlockHooks.log``);
-- at an episode boundary reached by an env step, evaluates every ``eval_every`` env steps
-  (before the budget; the final evaluation is the caller's) and checkpoints every
-  ``checkpoint_every`` env steps (``BlockHooks.evaluate`` / ``checkpoint``).
+- at an episode boundary, checkpoints every ``checkpoint_every`` env steps and (at a boundary
+  an env step reached) evaluates every ``eval_every`` env steps, before the budget; the final
+  evaluation is the caller's (``BlockHooks.checkpoint`` / ``evaluate``).
 
 Where the updates run and when a tick happens is the caller's (the app: its worker thread
 and its timer); what the schedule is, is this module's. ``run()`` drives a block headless,
-the participant answering through ``loop.advance()``. A resumed block (the loop loaded from a
+the simulated participant answering each prompt through the loop, one call at a time as the
+app's screens do. A resumed block (the loop loaded from a
 checkpoint) continues the schedule from the loop's step count.
 """
 
@@ -169,27 +170,30 @@ class BlockRunner:
                 self._since_publish = 0
             self.updates.submit(k, publish)
         self.hooks.events(events)
-        if not n:
+        if n:
+            self._since_log += n
+            if self.schedule.train and self._since_log >= self.schedule.log_every:
+                self._since_log = 0
+                self.hooks.log(self.loop.stats.env_steps, self.last_stats)
+        if not self.loop.at_episode_boundary:
             return
-        self._since_log += n
-        if self.schedule.train and self._since_log >= self.schedule.log_every:
-            self._since_log = 0
-            self.hooks.log(self.loop.stats.env_steps, self.last_stats)
-        if self.loop.at_episode_boundary:
-            step = self.loop.stats.env_steps
-            if self._next_eval is not None and self._next_eval <= step < self.schedule.env_steps:
-                self.hooks.evaluate()
-                self._next_eval = next_multiple(step, self.schedule.eval_every)
-            if self._next_ckpt is not None and step >= self._next_ckpt:
-                self.hooks.checkpoint()
-                self._next_ckpt = next_multiple(step, self.schedule.checkpoint_every)
+        step = self.loop.stats.env_steps
+        # Evaluations only at a boundary an env step reached (not one reached by answering the
+        # questions of a segment the episode's end cut), as simulate's recorded figures were made.
+        if n and self._next_eval is not None and self._next_eval <= step < self.schedule.env_steps:
+            self.hooks.evaluate()
+            self._next_eval = next_multiple(step, self.schedule.eval_every)
+        if self._next_ckpt is not None and step >= self._next_ckpt:
+            self.hooks.checkpoint()
+            self._next_ckpt = next_multiple(step, self.schedule.checkpoint_every)
 
     def run(self) -> None:
         """Drive the block headless to its end; the participant answers (``loop.advance``)."""
         loop = self.loop
         while not self.finished:
-            if self.at_budget and loop.state not in (LoopState.AGENT, LoopState.HUMAN):
-                # The loop cut the segment at the budget (step_limit); answer its questions.
+            if loop.state not in (LoopState.AGENT, LoopState.HUMAN):
+                # A prompt is pending (also of a segment the budget cut, via step_limit): the
+                # participant answers, as on screen, one call at a time (``loop.advance`` unrolled).
                 self.after(loop.answer_from_participant())
                 continue
-            self.after(loop.advance())
+            self.after(loop.step())

@@ -41,12 +41,15 @@ def pct(xs, qs=(50, 95, 99)) -> str:
 
 
 def run_once(app, env, mode: str, steps: int, hz: float, seed: int) -> dict:
-    """mode: 'off' | 'paced' (the app's budget: updates_per_step per env step) | 'flat-out'."""
+    """mode: 'off' | 'paced' (the app's block runner: updates_per_step per env step, weights published every
+    BlockSchedule.publish_every env steps) | 'flat-out'."""
     from PySide6.QtCore import Qt, QTimer
     from PySide6.QtTest import QTest
 
+    from agsa.block import BlockRunner, BlockSchedule
     from agsa.conditions import get_condition
     from agsa.config import AGSAConfig, with_overrides
+    from agsa.events import StepRecord
     from agsa.loop import InteractionLoop
     from agsa.trainer import Trainer
     from app.core.devices.keyboard import KeyboardDevice
@@ -76,8 +79,10 @@ def run_once(app, env, mode: str, steps: int, hz: float, seed: int) -> dict:
             worker.add_budget(1e9)  # train as fast as possible: the worst case for the interface
         thread.start()
     spec = BlockSpec("bench", steps, hz, human_gated=True)
-    c = DrivingController(loop, env, kb, participant, spec, training=worker if mode == "paced" else None,
-                          updates_per_step=cfg.updates_per_step)
+    runner = None
+    if worker is not None:  # the app's schedule (agsa/block.py: publishing included), updates on the worker
+        runner = BlockRunner(loop, BlockSchedule(env_steps=steps, updates_per_step=cfg.updates_per_step), worker)
+    c = DrivingController(loop, env, kb, participant, spec, training=worker, runner=runner)
     screen.attach(c)
     screen.setFocus()
     rng = np.random.default_rng(seed)
@@ -88,7 +93,7 @@ def run_once(app, env, mode: str, steps: int, hz: float, seed: int) -> dict:
     def on_events(events: list) -> None:
         now_tick = c.tick_times[-1] if c.tick_times else 0.0
         for ev in events:
-            if type(ev).__name__ != "StepRecord" or state["t_key"] is None:
+            if not isinstance(ev, StepRecord) or state["t_key"] is None:
                 continue
             if ev.controller == "human" and float(ev.executed_action[0]) > 0.0:
                 t_key = state["t_key"]

@@ -2,42 +2,25 @@
 
 A thin adapter, no logic of its own: the session state machine (app/core/session.py)
 decides what comes next and records every transition; the recorder writes the loop's
-events; each block is built from the AGSA core exactly as the headless runner does
-(``Trainer`` -> ``make_agents`` -> ``InteractionLoop``). The screens talk to this one object.
+events; each block is built and scheduled exactly as the headless session does
+(app/core/study_block.py ``open_block``, agsa/block.py ``BlockRunner``). The screens talk to
+this one object.
 """
 
 from __future__ import annotations
 
 import logging
-from dataclasses import asdict, dataclass, is_dataclass
+from pathlib import Path
 from typing import Any
 
 from agsa.conditions import get_condition
 from app.core.protocol import Protocol
 from app.core.questionnaires import Instrument, make_answer
-from app.core.recorder import Recorder
 from app.core.session import BlockPlan, SessionState, StudySession
+from app.core.study_block import StudyBlock, evaluation_summary, open_block
 from app.core.version import app_version
 
 log = logging.getLogger("app.ui.backend")
-
-
-@dataclass
-class BlockRuntime:
-    """What runs one block: the core objects and the block's plan (with its database id)."""
-
-    plan: BlockPlan
-    trainer: Any
-    loop: Any
-    recorder: Recorder
-    human_gated: bool
-    updates_per_step: float
-    train: bool
-    """False for practice: its data is never trained on."""
-
-
-def _plain(obj: Any) -> dict[str, Any]:
-    return asdict(obj) if is_dataclass(obj) else dict(obj)
 
 
 def block_label(session: StudySession, plan: BlockPlan) -> str:
@@ -58,7 +41,7 @@ class SessionBackend:
         self.env: Any = None
         self.env_factory = env_factory
         """protocol -> DrivingEnv; the window shares one env across sessions (MetaDrive: one per process)."""
-        self.block: BlockRuntime | None = None
+        self.block: StudyBlock | None = None
         self.resumed = session_id is not None
         if session_id is None:
             self.session = StudySession.new(store, protocol, participant_id, app_version(), operator=operator)
@@ -127,62 +110,29 @@ class SessionBackend:
     def human_gated(self, plan: BlockPlan) -> bool:
         return get_condition(self.protocol.condition(plan.condition).method_name).human_gated
 
-    def start_block(self, participant: Any) -> BlockRuntime:
-        from agsa.loop import InteractionLoop
-        from agsa.trainer import Trainer
-
+    def start_block(self, participant: Any) -> StudyBlock:
+        """Start the next block; the caller sets ``block.runner.updates`` (the worker) to train it."""
         self.next_block()  # apply launch overrides before the session records the budget
         plan = self.session.start_block()
-        env = self.ensure_env()
-        cond = get_condition(self.protocol.condition(plan.condition).method_name)
-        cfg = cond.config(self.protocol.agsa_config(plan.condition))
-        seed = self.seed * 1000 + plan.index
-        trainer = Trainer(env.obs_dim, env.act_dim, cfg, cond, seed)
-        agents = trainer.make_agents(seed)
-        loop = InteractionLoop(env, agents, trainer.buffers, cfg, participant, cond)
-        loop.step_limit = plan.env_steps  # a takeover at the budget is cut there: the block ends on it
-        if plan.checkpoint:
-            # Trainer *and* loop: the step count continues from the checkpoint (no recorder offset).
-            self._load_checkpoint(trainer, loop, plan.checkpoint)
-        recorder = Recorder(self.store, plan.block_id)
-        self.block = BlockRuntime(plan, trainer, loop, recorder, cond.human_gated, cfg.updates_per_step,
-                                  train=plan.kind != "practice")
+        self.block = open_block(self.store, self.protocol, self.session_id, self.participant_id, plan,
+                                self.ensure_env(), participant, self.seed, self.checkpoint_dir,
+                                int(self.protocol.model.blocks.checkpoint_every), inline=False,
+                                on_bad_checkpoint=self._bad_checkpoint)
         return self.block
 
-    def _load_checkpoint(self, trainer: Any, loop: Any, ckpt: dict[str, Any]) -> None:
-        try:
-            from agsa.checkpoint import load_checkpoint
-
-            load_checkpoint(ckpt["path"], trainer, loop)
-        except Exception as exc:  # a damaged checkpoint restarts the block from scratch, loudly
-            log.error("could not load checkpoint %s (%s); the block restarts from scratch", ckpt.get("path"), exc)
-            self.add_note(f"checkpoint {ckpt.get('checkpoint_id')} could not be loaded: {exc}")
+    def _bad_checkpoint(self, ckpt: dict[str, Any], exc: Exception) -> None:
+        """A damaged checkpoint restarts the block from scratch, loudly."""
+        log.error("could not load checkpoint %s (%s); the block restarts from scratch", ckpt.get("path"), exc)
+        self.add_note(f"checkpoint {ckpt.get('checkpoint_id')} could not be loaded: {exc}")
 
     # -- checkpoints and the held-out evaluation (as app/core/headless_session.py does) ----------
     @property
-    def checkpoint_every(self) -> int:
-        return int(self.protocol.model.blocks.checkpoint_every)
+    def checkpoint_dir(self) -> Path:
+        return Path(self.store.path).parent / "checkpoints"
 
     @property
     def test_episodes(self) -> int:
         return int(self.protocol.model.blocks.test_episodes)
-
-    def save_checkpoint(self) -> int | None:
-        """Checkpoint the running block (call at an episode boundary); returns the checkpoint id."""
-        import hashlib
-        from pathlib import Path
-
-        from agsa.checkpoint import save_checkpoint
-
-        blk = self.block
-        if blk is None or not blk.train:
-            return None
-        plan, loop = blk.plan, blk.loop
-        folder = Path(self.store.path).parent / "checkpoints"
-        name = f"{self.participant_id}_ses{self.session_id}_b{plan.index}_a{plan.attempt}_{loop.stats.env_steps}.pt"
-        path = save_checkpoint(folder / name, blk.trainer, loop)
-        digest = hashlib.sha256(path.read_bytes()).hexdigest()
-        return self.store.add_checkpoint(plan.block_id, loop.stats.env_steps, path, [self.session_id], sha256=digest)
 
     def evaluation_seeds(self) -> list[int]:
         """The held-out test maps of the evaluation, in order (agsa.evaluation's convention)."""
@@ -192,10 +142,7 @@ class SessionBackend:
     def record_evaluation(self, stats: list[Any], checkpoint_id: int | None) -> dict[str, Any]:
         from agsa.evaluation import EvalSummary
 
-        s = EvalSummary.of(stats)
-        summary = {"episodes": s.episodes, "return_mean": s.episodic_return, "return_std": s.episodic_return_std,
-                   "cost_mean": s.episodic_cost, "cost_std": s.episodic_cost_std, "success_rate": s.success_rate,
-                   "route_completion_mean": s.route_completion}
+        summary = evaluation_summary(EvalSummary.of(stats))
         if self.block is not None:
             self.store.add_evaluation(self.block.plan.block_id, summary, checkpoint_id=checkpoint_id)
         return summary
@@ -210,10 +157,6 @@ class SessionBackend:
     def record_events(self, events: list) -> None:
         if self.block is not None:
             self.block.recorder.record_all(events)
-
-    def record_training(self, env_step: int, stats: Any) -> None:
-        if self.block is not None:
-            self.store.add_training_progress(self.block.plan.block_id, env_step, _plain(stats))
 
     def pause(self, by: str) -> None:
         if not self.session.paused:

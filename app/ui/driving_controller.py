@@ -1,7 +1,9 @@
 """Drives one block of the interaction loop from a QTimer and routes input to it.
 
 The controller adds no algorithm of its own: each tick it polls the input device, hands the
-sample to the on-screen participant, calls ``loop.step()`` and shows the result. The
+sample to the on-screen participant, calls ``loop.step()``, hands the events to the block
+runner (agsa/block.py: the block's schedule of updates, weight publishing, logging and
+checkpoints, the same as headless) and shows the result. The
 4-step takeover is the loop's state machine (ALERT -> HUMAN -> ASK_EVALUATION ->
 ASK_PREFERENCE -> AGENT); the controller only freezes the clock while the loop waits for
 the participant, shows the matching screen and forwards the answers. Key events go to the
@@ -30,17 +32,13 @@ from typing import Any
 
 from PySide6.QtCore import QObject, Qt, QTimer, Signal
 
+from agsa.block import BlockRunner
+from agsa.loop import LoopState
 from app.core.devices.base import Button, InputDevice
 from app.ui.participant import ScreenParticipant
 from app.ui.settings import UiSettings
 
 log = logging.getLogger("app.ui.driving")
-
-
-def state_name(loop: Any) -> str:
-    """The loop's LoopState as an upper-case name ('AGENT', 'ALERT', ...)."""
-    s = loop.state
-    return str(getattr(s, "name", s)).upper()
 
 
 @dataclass(frozen=True)
@@ -94,7 +92,7 @@ class DrivingController(QObject):
 
     def __init__(self, loop: Any, env: Any, device: InputDevice, participant: ScreenParticipant,
                  block: BlockSpec, settings: UiSettings | None = None, training: Any = None,
-                 updates_per_step: float = 1.0, button_sources: list[Any] | None = None,
+                 runner: BlockRunner | None = None, button_sources: list[Any] | None = None,
                  input_source: Any = None, parent: QObject | None = None) -> None:
         super().__init__(parent)
         self.loop = loop
@@ -104,10 +102,11 @@ class DrivingController(QObject):
         self.block = block
         self.settings = settings or UiSettings()
         self.training = training
+        """The TrainingWorker running the block's updates, or None (the dashboard shows its progress)."""
+        self.runner = runner
+        """The block's schedule (agsa/block.py): gets the events of every loop call; None: nothing scheduled."""
         self.input_source = input_source
         """A ParticipantInput (latency injection, force feedback) or None: poll the device directly."""
-        """A TrainingWorker (or None): gets an update budget per step."""
-        self.updates_per_step = updates_per_step
         self.sim_steps = 0
         self.paused = False
         self.finished = False
@@ -140,7 +139,7 @@ class DrivingController(QObject):
     def start(self) -> None:
         started = getattr(self.loop, "ensure_started", None)
         if started is not None:  # reset the road so the first frame shows it before any step
-            self.sig_events.emit(list(started()))
+            self._emit(list(started()))
         stats = getattr(self.loop, "stats", None)
         self._env0 = stats.env_steps if stats is not None else 0
         self._enter("agent")
@@ -202,9 +201,9 @@ class DrivingController(QObject):
             return
         stats = getattr(self.loop, "stats", None)
         self.sim_steps = stats.env_steps - self._env0 if stats is not None else self.sim_steps + 1
-        self.sig_events.emit(list(events))
+        self._emit(list(events))
         self.render()
-        if state_name(self.loop) != "ALERT":  # the episode ended while coasting: takeover withdrawn
+        if self.loop.state is not LoopState.ALERT:  # the episode ended while coasting: takeover withdrawn
             self._set_rate(1.0)
             self._enter("agent")
 
@@ -212,14 +211,14 @@ class DrivingController(QObject):
     def tick(self) -> None:
         if self.paused or self.finished:
             return
-        state = state_name(self.loop)
-        if state == "ALERT" and self.slow_alert:
+        state = self.loop.state
+        if state is LoopState.ALERT and self.slow_alert:
             self._alert_tick()
             return
-        if state not in ("AGENT", "HUMAN"):
+        if state not in (LoopState.AGENT, LoopState.HUMAN):
             self.timer.stop()  # the loop waits for the participant: the clock is frozen
             return
-        if state == "AGENT" and self.block_steps_done() >= self.block.env_steps:
+        if self._block_over():
             self.finish()
             return
         self.tick_times.append(time.perf_counter())
@@ -240,15 +239,25 @@ class DrivingController(QObject):
         # The clock is environment steps: a step() that only raised the alert moved no car.
         stats = getattr(self.loop, "stats", None)
         self.sim_steps = stats.env_steps - self._env0 if stats is not None else self.sim_steps + 1
-        if state == "HUMAN":
+        if state is LoopState.HUMAN:
             self._segment_steps += 1
-        if self.training is not None:
-            self.training.add_budget(self.updates_per_step)
         # The AppliedInput goes first: the recorder writes its latency, input age and speedup
         # into this tick's step row (every step, agent or human: the input was polled either way).
-        self.sig_events.emit([applied, *events] if applied is not None else list(events))
+        self._emit([applied, *events] if applied is not None else list(events))
         self.render()
         self._after_step()
+
+    def _emit(self, events: list[Any]) -> None:
+        """Show and record one loop call's events, then let the block runner apply its schedule."""
+        self.sig_events.emit(events)
+        if self.runner is not None:
+            self.runner.after(events)
+
+    def _block_over(self) -> bool:
+        """The block's budget is reached and the loop is back with the agent (the runner says so)."""
+        if self.runner is not None:
+            return self.runner.finished
+        return self.loop.state is LoopState.AGENT and self.block_steps_done() >= self.block.env_steps
 
     def block_steps_done(self) -> int:
         """Environment steps of this block so far (from a resumed checkpoint's count on)."""
@@ -262,8 +271,8 @@ class DrivingController(QObject):
         self.sig_frame.emit(frame)
 
     def _after_step(self) -> None:
-        state = state_name(self.loop)
-        if state == "ALERT":
+        state = self.loop.state
+        if state is LoopState.ALERT:
             if self.slow_alert:
                 self._set_rate(self.block.alert_slow_rate)  # the scene moves on, slowed
             else:
@@ -273,15 +282,15 @@ class DrivingController(QObject):
             self._segment_steps = 0
             self.sig_alert.emit()
             self._enter("alert", ask_evaluation=self.block.evaluation_at_alert)
-        elif state == "HUMAN":
+        elif state is LoopState.HUMAN:
             self._enter("human", steps_left=self._steps_left())
-        elif state == "ASK_EVALUATION":
+        elif state is LoopState.ASK_EVALUATION:
             self.timer.stop()
             if self._eval_at_alert is not None:
                 self.answer_evaluation(*self._eval_at_alert)
             else:
                 self._enter("ask_evaluation")
-        elif state == "ASK_PREFERENCE":
+        elif state is LoopState.ASK_PREFERENCE:
             self.timer.stop()
             self._enter("ask_preference")
         elif self.phase != "agent":
@@ -296,12 +305,12 @@ class DrivingController(QObject):
     # -- the takeover --------------------------------------------------------------------------
     def acknowledge_takeover(self) -> bool:
         """The participant pressed take-over at the alert (agent-gated)."""
-        if state_name(self.loop) != "ALERT" or self.paused:
+        if self.loop.state is not LoopState.ALERT or self.paused:
             return False
         if self.block.evaluation_at_alert and self._eval_at_alert is None:
             return False  # the evaluation is asked first, at the alert
         reaction = time.monotonic() - self._alert_t0
-        self.sig_events.emit(list(self.loop.acknowledge_takeover() or []))
+        self._emit(list(self.loop.acknowledge_takeover() or []))
         self.sig_takeover_acknowledged.emit(reaction)
         self._enter("human", steps_left=self._steps_left())
         self._set_rate(1.0)
@@ -309,24 +318,24 @@ class DrivingController(QObject):
         return True
 
     def answer_evaluation(self, value: int, rt_s: float) -> None:
-        if state_name(self.loop) == "ALERT":  # evaluation asked at the alert: keep it for later
+        if self.loop.state is LoopState.ALERT:  # evaluation asked at the alert: keep it for later
             self._eval_at_alert = (int(value), float(rt_s))
             self._enter("alert", ask_evaluation=False)
             return
         # The answer may finish the segment: its SegmentFinished event is recorded like a step's.
-        self.sig_events.emit(list(self.loop.answer_evaluation(int(value), float(rt_s)) or []))
+        self._emit(list(self.loop.answer_evaluation(int(value), float(rt_s)) or []))
         self._eval_at_alert = None
         self._after_answer()
 
     def answer_preference(self, value: float, rt_s: float) -> None:
-        self.sig_events.emit(list(self.loop.answer_preference(float(value), float(rt_s)) or []))
+        self._emit(list(self.loop.answer_preference(float(value), float(rt_s)) or []))
         self._after_answer()
 
     def _after_answer(self) -> None:
-        state = state_name(self.loop)
-        if state == "ASK_PREFERENCE":
+        state = self.loop.state
+        if state is LoopState.ASK_PREFERENCE:
             self._enter("ask_preference")
-        elif state in ("AGENT", "HUMAN"):
+        elif state in (LoopState.AGENT, LoopState.HUMAN):
             self._start_countdown(self.settings.handback_countdown_s, "handback")
 
     # -- pause ----------------------------------------------------------------------------------
@@ -369,11 +378,10 @@ class DrivingController(QObject):
             back = getattr(self, "_resume_phase", "agent")
             if back in ("alert", "ask_evaluation", "ask_preference"):
                 self._enter(back)  # the question is shown again; the clock stays frozen
-                if back == "alert" and self.slow_alert and state_name(self.loop) == "ALERT":
+                if back == "alert" and self.slow_alert and self.loop.state is LoopState.ALERT:
                     self.timer.start()  # ... unless the alert slows the scene instead
                 return
-        state = state_name(self.loop)
-        self._enter("human" if state == "HUMAN" else "agent")
+        self._enter("human" if self.loop.state is LoopState.HUMAN else "agent")
         self.timer.start()
 
     # -- input ----------------------------------------------------------------------------------

@@ -26,9 +26,6 @@ from app.ui.widgets.text_screen import Action, TextScreen
 
 log = logging.getLogger("app.ui.flow")
 
-TRAIN_LOG_EVERY = 50
-"""Store one training-progress row per this many reported chunks (the dashboard gets them all)."""
-
 
 class SessionFlow(QObject):
     """Runs one session through the window's screens."""
@@ -61,7 +58,6 @@ class SessionFlow(QObject):
         self.training: TrainingThread | None = None
         self.current_block: BlockPlan | None = None
         self.done = False
-        self._train_reports = 0
         self.input: Any = None
         """The session's ParticipantInput (device + latency + hot-plug monitor + device events)."""
         self._input_timer: Any = None
@@ -259,19 +255,19 @@ class SessionFlow(QObject):
         )
         worker = None
         if rt.train and self.train:
+            # The block runner (rt.runner) schedules the updates; the worker thread runs them.
             worker = TrainingWorker(rt.trainer)
+            rt.runner.updates = worker
             self.training = TrainingThread(worker)
             worker.sig_weights.connect(rt.loop.load_weights)
             worker.sig_progress.connect(self._on_train_stats)
             worker.sig_error.connect(self._on_train_error)
         c = DrivingController(rt.loop, self.backend.ensure_env(), self.device, self.participant, spec,
-                              self.settings, training=worker, updates_per_step=rt.updates_per_step,
+                              self.settings, training=worker, runner=rt.runner,
                               button_sources=[self.keyboard], input_source=inp)
         self.controller = c
+        # Recorded before the runner applies the schedule to the same events (a checkpoint follows its steps).
         c.sig_events.connect(self.backend.record_events)
-        c.sig_events.connect(self._on_events)
-        every = self.backend.checkpoint_every
-        self._next_ckpt = (rt.loop.stats.env_steps // every + 1) * every
         c.sig_pause.connect(self._on_pause)
         c.sig_block_finished.connect(self._on_block_finished)
         c.sig_error.connect(self._on_train_error)
@@ -293,9 +289,10 @@ class SessionFlow(QObject):
                 self.training.worker.resume()
 
     def _on_train_stats(self, stats: Any) -> None:
-        self._train_reports += 1
-        if self._train_reports % TRAIN_LOG_EVERY == 1 and self.controller is not None:
-            self.backend.record_training(self.controller.sim_steps, stats)
+        """A chunk's TrainStats (queued from the worker): the runner's next log row carries the latest."""
+        c = self.controller
+        if c is not None and c.runner is not None:
+            c.runner.note_stats(stats)
 
     def _on_train_error(self, message: str) -> None:
         log.error("training error shown to the operator: %s", message.splitlines()[0] if message else "")
@@ -311,16 +308,6 @@ class SessionFlow(QObject):
                          "the prompt stays until the participant answers",
                          session_id=b.session_id, participant_id=b.participant_id, author="app",
                          kind="prompt_timeout")
-
-    def _on_events(self, _events: list) -> None:
-        """Checkpoint every ``checkpoint_every`` env steps, at an episode boundary (resume point)."""
-        blk, c = self.backend.block, self.controller
-        if blk is None or c is None or not blk.train or not blk.loop.at_episode_boundary:
-            return
-        if blk.loop.stats.env_steps >= self._next_ckpt:
-            self.backend.save_checkpoint()
-            every = self.backend.checkpoint_every
-            self._next_ckpt = (blk.loop.stats.env_steps // every + 1) * every
 
     def _on_block_finished(self) -> None:
         c = self.controller
@@ -344,7 +331,7 @@ class SessionFlow(QObject):
         from agsa.evaluation import run_episode
 
         env = self.backend.ensure_env()
-        ckpt = self.backend.save_checkpoint() if blk.loop.at_episode_boundary else None
+        ckpt = blk.final_checkpoint()
         seeds = self.backend.evaluation_seeds()
         screen = TextScreen("Short break", "Please rest for a moment while the agent is tested on new roads.\n\n"
                             "The next screen appears by itself.", [], subtitle="")

@@ -4,10 +4,13 @@ superqt-style worker object: ``run()`` loops until aborted, doing a few gradient
 a time and reporting on signals (``sig_progress``, ``sig_weights``, ``sig_error``,
 ``sig_finished``). The trainer owns its networks; the acting side (the loop on the GUI
 thread) only ever receives weight *copies* via ``sig_weights`` -> ``loop.load_weights``, so no
-module is shared across threads. Updates are paced by an update budget the GUI thread tops
-up per environment step (``updates_per_step``, as the headless runner does), so the worker
-does not burn the interface's core on updates no new data justifies. torch gets one thread
-here, leaving the other core to the interface and the simulator.
+module is shared across threads. The worker is the app's ``Updates`` executor
+(agsa/block.py): the block runner on the GUI thread decides the schedule and ``submit``s
+the updates owed per environment step and when to publish (``BlockSchedule.publish_every``,
+the same as headless); the worker runs them and publishes once the updates submitted up to
+that point have run. So it never burns the interface's core on updates no new data justifies,
+and the only difference from the headless runner is when the updates run. torch gets one
+thread here, leaving the other core to the interface and the simulator.
 
 A training exception is caught, logged with its traceback and sent on ``sig_error``; the
 worker then stops. It never hangs silently, and ``TrainingThread.stop()`` always joins.
@@ -49,25 +52,36 @@ class TrainingWorker(QObject):
     sig_finished = Signal()
     """The worker left its loop (aborted or failed)."""
 
-    def __init__(self, trainer: TrainerLike, chunk: int = 8, publish_every: int = 64) -> None:
+    def __init__(self, trainer: TrainerLike, chunk: int = 8) -> None:
         super().__init__()
         self.trainer = trainer
         self.chunk = chunk
         """Updates per call to trainer.train (between abort checks)."""
-        self.publish_every = publish_every
-        """Publish weights to the acting side every this many updates."""
         self.updates_done = 0
         self._budget = 0.0
+        self._submitted = 0.0
+        self._publish_at: float | None = None
+        """Publish once updates_done reaches this many (the updates submitted when it was asked)."""
         self._lock = threading.Lock()
         self._wake = threading.Event()
         self._abort = threading.Event()
         self._paused = threading.Event()
 
     # -- called from the GUI thread --------------------------------------------------------
+    def submit(self, n_updates: int, publish: bool) -> None:
+        """The block runner's ``Updates.submit``: run n more updates; publish once they have run."""
+        with self._lock:
+            self._budget += n_updates
+            self._submitted += n_updates
+            if publish:
+                self._publish_at = self._submitted
+        self._wake.set()
+
     def add_budget(self, updates: float) -> None:
-        """Allow this many more updates (called per environment step with updates_per_step)."""
+        """Allow this many more updates with no publishing asked (benchmarks: train flat out)."""
         with self._lock:
             self._budget += updates
+            self._submitted += updates
         self._wake.set()
 
     def abort(self) -> None:
@@ -93,6 +107,13 @@ class TrainingWorker(QObject):
             self._budget -= n
             return n
 
+    def _publish_due(self) -> bool:
+        with self._lock:
+            if self._publish_at is None or self.updates_done < self._publish_at:
+                return False
+            self._publish_at = None
+            return True
+
     def run(self) -> None:
         try:
             import torch
@@ -100,21 +121,20 @@ class TrainingWorker(QObject):
             torch.set_num_threads(1)
         except ImportError:  # pragma: no cover - torch is pinned
             pass
-        since_publish = 0
         try:
             while not self._abort.is_set():
                 n = 0 if self._paused.is_set() else self._take()
+                if n > 0:
+                    stats = self.trainer.train(n)
+                    with self._lock:
+                        self.updates_done += n
+                    self.sig_progress.emit(stats)
+                if not self._paused.is_set() and self._publish_due():
+                    self.sig_weights.emit(self.trainer.publish())
                 if n <= 0:
                     self._wake.wait(0.05)
                     self._wake.clear()
                     continue
-                stats = self.trainer.train(n)
-                self.updates_done += n
-                since_publish += n
-                self.sig_progress.emit(stats)
-                if since_publish >= self.publish_every:
-                    since_publish = 0
-                    self.sig_weights.emit(self.trainer.publish())
                 time.sleep(0)  # yield the GIL to the interface between chunks
         except Exception as exc:  # any training failure must reach the operator, not kill silently
             log.exception("background training failed")
