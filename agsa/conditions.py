@@ -65,8 +65,8 @@ class Condition:
     make_gate: GateFactory | None = value_gate
     make_gate_learner: GateLearnerFactory = value_gate_learner
     make_learner: LearnerFactory = default_learner
-    """Training side of the learner. If it has ``update_from_buffers(buffers, reward_source,
-    reward_model, rng)`` the trainer calls that instead of sampling D_l itself."""
+    """Training side of the learner. A ``BufferLearner`` (agsa/learners/base.py) samples the buffers
+    itself: the trainer calls its ``update_from_buffers`` instead of sampling D_l."""
     make_policy: PolicyFactory = default_policy
     """Acting side of the learner (must load what the learner's ``publish()`` returns)."""
     make_reward_source: RewardSourceFactory = default_reward_source

@@ -19,6 +19,7 @@ from agsa.buffers import Buffers, LearnerBatch
 from agsa.conditions import Condition
 from agsa.config import AGSAConfig
 from agsa.errors import ConfigError
+from agsa.learners.base import BehaviourCloningLearner, BufferLearner, LearnerBoundGate
 from agsa.loop import Agents
 from agsa.reward_model import RewardModel
 
@@ -79,8 +80,10 @@ class Trainer:
             self.gate_learner = condition.make_gate_learner(obs_dim, act_dim, cfg)
             self.reward_model = RewardModel(obs_dim, act_dim, cfg.reward_model)
         self.reward_source = condition.make_reward_source(cfg)
-        if self.gate_learner is not None and hasattr(self.gate_learner, "bind_learner"):
+        if isinstance(self.gate_learner, LearnerBoundGate):
             self.gate_learner.bind_learner(self.learner)  # gates built on the learner (ensemble)
+        self.buffer_learner: BufferLearner | None = self.learner if isinstance(self.learner, BufferLearner) else None
+        """The baselines' learners sample the buffers themselves (D_h as well: PVP, RLIF, imitation)."""
         self.train_reward_model = cfg.use_pref_feedback or cfg.rpsi_as_rpi
         self.updates = 0
         self._lock = threading.Lock()
@@ -121,9 +124,8 @@ class Trainer:
                     g = self.gate_learner.update(self.buffers, self.reward_model, self.rng)
                     if g:
                         rows_g.append(g)
-                if hasattr(self.learner, "update_from_buffers"):
-                    # Baselines that sample D_h as well (PVP, RLIF, imitation) sample for themselves.
-                    st = self.learner.update_from_buffers(self.buffers, self.reward_source, self.reward_model, self.rng)
+                if self.buffer_learner is not None:
+                    st = self.buffer_learner.update_from_buffers(self.buffers, self.reward_model, self.rng)
                     if st:
                         rows_l.append(st)
                 elif len(self.buffers.d_l) >= self.cfg.learner.learning_starts:
@@ -141,7 +143,7 @@ class Trainer:
 
     def _bc_update(self) -> dict[str, float]:
         """Option (not in the paper): one behaviour-cloning actor step on a D_h minibatch."""
-        if not hasattr(self.learner, "bc_update"):
+        if not isinstance(self.learner, BehaviourCloningLearner):
             raise ConfigError(f"learner_bc_weight: learner '{self.cfg.learner.algo}' has no behaviour-cloning step")
         batch = self.buffers.d_h.sample(self.rng, self.cfg.learner.batch_size)
         t = torch.as_tensor

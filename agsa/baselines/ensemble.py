@@ -59,7 +59,7 @@ class EnsembleLearner:
             losses.append(float(loss.item()))
         return {"bc_loss": float(np.mean(losses))}
 
-    def update_from_buffers(self, buffers: Any, reward_source: Any, reward_model: Any, rng: np.random.Generator) -> dict[str, float]:
+    def update_from_buffers(self, buffers: Any, reward_model: Any, rng: np.random.Generator) -> dict[str, float]:
         batches = [human_demos(buffers, rng, self.cfg.batch_size) for _ in self.members]
         if any(b is None for b in batches):
             return {}
@@ -180,7 +180,7 @@ class EnsembleGateLearner:
     def update(self, buffers: Any, reward_model: Any, rng: np.random.Generator) -> dict[str, float]:
         if self._own is None:
             return {}  # bound: the learner's update trains the members
-        st = self._own.update_from_buffers(buffers, None, reward_model, rng)
+        st = self._own.update_from_buffers(buffers, reward_model, rng)
         return {f"gate_{k}": v for k, v in st.items()}
 
     def publish(self) -> dict[str, Any]:

@@ -154,7 +154,7 @@ class ReconstructionImitationLearner(PolicyLearner):
         stats["recon_loss"] = float(recon.item())
         return stats
 
-    def update_from_buffers(self, buffers: Any, reward_source: Any, reward_model: Any, rng: np.random.Generator) -> dict[str, float]:
+    def update_from_buffers(self, buffers: Any, reward_model: Any, rng: np.random.Generator) -> dict[str, float]:
         transitions = all_transitions(buffers, rng, self.cfg.batch_size)
         if transitions is None:
             return {}

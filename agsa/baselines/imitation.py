@@ -71,7 +71,7 @@ class ImitationLearner(PolicyLearner):
         self.opt.step()
         return {"bc_loss": float(loss.item())}
 
-    def update_from_buffers(self, buffers: Any, reward_source: Any, reward_model: Any, rng: np.random.Generator) -> dict[str, float]:
+    def update_from_buffers(self, buffers: Any, reward_model: Any, rng: np.random.Generator) -> dict[str, float]:
         """Trainer hook: one step on a D_h minibatch ({} while the participant has not driven)."""
         batch = human_demos(buffers, rng, self.cfg.batch_size)
         return {} if batch is None else self.update_batch(batch)

@@ -129,7 +129,7 @@ class PVPLearner(TD3):
             return human_part(buffers.d_h.sample(rng, n))
         return agent_part(buffers.d_l.sample(rng, n))
 
-    def update_from_buffers(self, buffers: Any, reward_source: Any, reward_model: Any, rng: np.random.Generator) -> dict[str, float]:
+    def update_from_buffers(self, buffers: Any, reward_model: Any, rng: np.random.Generator) -> dict[str, float]:
         batch = self.sample(buffers, rng)
         return {} if batch is None else self.update_batch(batch)
 

@@ -62,7 +62,7 @@ class RLIFLearner:
             parts.append((h.obs, h.human_actions, np.zeros(k_h, np.float32), h.next_obs, h.dones))
         return tuple(torch.as_tensor(np.concatenate(x).astype(np.float32)) for x in zip(*parts))
 
-    def update_from_buffers(self, buffers: Any, reward_source: Any, reward_model: Any, rng: np.random.Generator) -> dict[str, float]:
+    def update_from_buffers(self, buffers: Any, reward_model: Any, rng: np.random.Generator) -> dict[str, float]:
         batch = self.sample(buffers, rng)
         return {} if batch is None else self.td3.update(*batch)
 

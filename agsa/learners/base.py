@@ -54,6 +54,37 @@ class Learner(Protocol):
     def load_state_dict(self, state: dict[str, Any]) -> None: ...
 
 
+@runtime_checkable
+class BufferLearner(Protocol):
+    """A learner that samples the loop's buffers itself (PVP, RLIF, the imitation baselines, the
+    ensembles, failure prediction): the trainer calls ``update_from_buffers`` instead of sampling
+    D_l and asking the condition's reward source (these learners have their own rewards, or none)."""
+
+    def update_from_buffers(self, buffers: Any, reward_model: Any, rng: np.random.Generator) -> dict[str, float]:
+        """One gradient step from the ``Buffers`` (and the reward model, where it is read); {} while warming up."""
+        ...
+
+    def publish(self) -> dict[str, Any]: ...
+
+    def state_dict(self) -> dict[str, Any]: ...
+
+    def load_state_dict(self, state: dict[str, Any]) -> None: ...
+
+
+@runtime_checkable
+class BehaviourCloningLearner(Protocol):
+    """A learner with a behaviour-cloning actor step (option ``learner_bc_weight``; TD3)."""
+
+    def bc_update(self, obs: torch.Tensor, target_actions: torch.Tensor, weight: float) -> dict[str, float]: ...
+
+
+@runtime_checkable
+class LearnerBoundGate(Protocol):
+    """A gate learner built on the learner's own networks (EnsembleDAgger's gate reads its ensemble)."""
+
+    def bind_learner(self, learner: Any) -> None: ...
+
+
 class ActorCopyPolicy:
     """Shared acting-side plumbing: the loop's own actor copy and its seeded RNG.
 

@@ -77,7 +77,7 @@ def test_pvp_targets_on_the_scripted_episode():
     # (D_l's done = 1 before a takeover is AGSA's, not PVP's).
     assert agent.intervention.sum() == 0 and agent.stop_td.min() == 1
     assert agent.done.tolist() == [0, 0, 0, 0, 0, 0, 1] * 2
-    assert trainer.learner.update_from_buffers(trainer.buffers, None, None, np.random.default_rng(0))
+    assert trainer.learner.update_from_buffers(trainer.buffers, None, np.random.default_rng(0))
 
 
 def test_rlif_rewards_on_the_scripted_episode():
