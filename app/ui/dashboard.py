@@ -23,6 +23,7 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
+from agsa.events import EpisodeEnded, StepRecord, TakeoverRequested
 from app.ui import theme
 
 log = logging.getLogger("app.ui.dashboard")
@@ -174,20 +175,18 @@ class Dashboard(QWidget):
     # -- feeds ---------------------------------------------------------------------------------
     def on_events(self, events: list) -> None:
         for ev in events:
-            kind = type(ev).__name__
-            if kind == "StepRecord":
+            if isinstance(ev, StepRecord):
                 self.env_steps += 1
-                if getattr(ev, "controller", "agent") == "human":
+                if ev.controller == "human":
                     self.human_steps += 1
-                self.cost += float(getattr(ev, "cost", 0.0))
+                self.cost += float(ev.cost)
                 self.xs.append(self.env_steps)
                 self.attention.append(self.human_steps / self.env_steps)
                 self.costs.append(self.cost)
-                t = getattr(ev, "gate_tendency", None)
-                self.tendency.append(float("nan") if t is None else float(t))
-            elif kind == "TakeoverRequested":
+                self.tendency.append(float(ev.gate_tendency))
+            elif isinstance(ev, TakeoverRequested):
                 self.takeovers += 1
-            elif kind == "EpisodeEnded":
+            elif isinstance(ev, EpisodeEnded):
                 self.episodes += 1
         self._dirty = True
 

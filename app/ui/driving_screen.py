@@ -15,6 +15,7 @@ from PySide6.QtCore import Qt
 from PySide6.QtGui import QFocusEvent, QKeyEvent
 from PySide6.QtWidgets import QHBoxLayout, QLabel, QStackedWidget, QVBoxLayout, QWidget
 
+from agsa.events import StepRecord, TakeoverRequested
 from app.ui.driving_controller import BlockSpec, DrivingController
 from app.ui.keys import key_label, qt_key_name
 from app.ui.widgets.choice import ChoicePrompt, evaluation_prompt, preference_prompt
@@ -130,14 +131,13 @@ class DrivingScreen(QWidget):
         self.view.set_state(speed_kmh=float(state.get("speed_kmh", 0.0)), nav=nav_command(c.env) if c else "forward")
 
     def on_events(self, events: list) -> None:
+        gated = self._block is not None and not self._block.human_gated
         for ev in events:
-            if type(ev).__name__ == "StepRecord" and self._block and not self._block.human_gated:
-                t = getattr(ev, "gate_tendency", None)
-                if t is not None:
-                    self.view.set_state(tendency=float(t))
-            if type(ev).__name__ == "StepRecord":
-                self.view.set_state(controller=str(getattr(ev, "controller", "agent")))
-            if type(ev).__name__ == "TakeoverRequested" and self._block and not self._block.human_gated:
+            if isinstance(ev, StepRecord):
+                if gated:
+                    self.view.set_state(tendency=float(ev.gate_tendency))
+                self.view.set_state(controller=ev.controller)
+            elif isinstance(ev, TakeoverRequested) and gated:
                 self.view.set_state(tendency=float(ev.tendency))
 
     def on_phase(self, phase: str, info: dict) -> None:

@@ -20,6 +20,7 @@ from PySide6.QtCore import QObject, Qt, QTimer
 from PySide6.QtTest import QTest
 from PySide6.QtWidgets import QWidget
 
+from agsa.events import StepRecord
 from agsa.participants.base import DriveContext, Segment
 from agsa.participants.simulated import SimulatedParticipant, make_participant
 from app.core.devices.base import Button, InputDevice, InputSample
@@ -139,7 +140,7 @@ class SimBot(QObject):
     # -- driving --------------------------------------------------------------------------------
     def _on_events(self, events: list) -> None:
         for ev in events:
-            if type(ev).__name__ == "StepRecord" and ev.controller == "human":
+            if isinstance(ev, StepRecord) and ev.controller == "human":
                 self._segment.append(np.zeros(1, np.float32), ev.executed_action, ev.reward, ev.cost)
 
     def _on_phase(self, phase: str, info: dict) -> None:
