@@ -209,7 +209,7 @@ class StudyStore:
 
     @property
     def lock(self) -> threading.RLock:
-        """The store's lock, for app.core modules that run their own transaction (withdrawal)."""
+        """The store's lock, for app.core modules that run their own transaction (e.g. app.core.withdrawal)."""
         return self._lock  # type: ignore[return-value]
 
     @property
@@ -477,7 +477,7 @@ class StudyStore:
             return len(self._steps)
 
     def flush_locked(self) -> None:
-        """Flush with the lock already held (for app.core.withdrawal)."""
+        """Flush with the lock already held (for app.core modules in their own transaction)."""
         self._flush_locked()
 
     def _flush_locked(self) -> None:
@@ -737,12 +737,6 @@ class StudyStore:
 
     def exports(self) -> list[dict[str, Any]]:
         return self.query("SELECT * FROM exports ORDER BY export_id")
-
-    def withdraw(self, participant_id: str, reason: str = "") -> dict[str, Any]:
-        """Delete every row and file of a participant; leave a tombstone naming the exports that held them."""
-        from app.core.withdrawal import withdraw
-
-        return withdraw(self, participant_id, reason)
 
     def tombstone(self, participant_id: str) -> dict[str, Any] | None:
         row = self.query_one("SELECT * FROM withdrawals WHERE participant_id = ?", (participant_id,))

@@ -5,6 +5,8 @@ that held the participant's data (the ``exports`` / ``export_participants`` tabl
 the time, the reason, how many rows went and which files were removed. A checkpoint
 trained on the participant's data holds it too and is deleted, even when another
 session made it. The participant's ID and number are retired (never reused).
+
+``withdraw(store, participant_id, reason)`` is the operation; the store knows nothing of it.
 """
 
 from __future__ import annotations
@@ -12,12 +14,10 @@ from __future__ import annotations
 import json
 import logging
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from agsa.errors import UserError
-
-if TYPE_CHECKING:
-    from app.core.storage import StudyStore
+from app.core.storage import StudyStore
 
 log = logging.getLogger("app.core.withdrawal")
 

@@ -33,6 +33,7 @@ from PySide6.QtWidgets import (
 
 from agsa.errors import UserError
 from app.core.protocol import Protocol, load_protocol, shipped_protocols
+from app.core.withdrawal import withdraw
 
 log = logging.getLogger("app.ui.start")
 
@@ -251,7 +252,7 @@ class StartScreen(QWidget):
                             "cannot be recalled; they are listed in the withdrawal record."):
             return
         try:
-            info = self.store.withdraw(pid, reason="withdrawn by operator")
+            info = withdraw(self.store, pid, reason="withdrawn by operator")
         except UserError as exc:
             self.status.setText(str(exc))
             return

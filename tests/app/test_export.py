@@ -15,6 +15,7 @@ from app.core.export_columns import COLUMNS
 from app.core.session import StudySession
 from app.core.storage import StudyStore
 from app.core.version import app_version
+from app.core.withdrawal import withdraw
 from tests.app.study_helpers import complete_session
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -159,7 +160,7 @@ def test_withdrawal_tombstone_lists_earlier_exports(filled: StudyStore, tmp_path
     a = export(filled, tmp_path / "a")
     export(filled, tmp_path / "b", participant_id="P001")
     c = export(filled, tmp_path / "c", participant_id="P002")
-    tomb = filled.withdraw("P002")
+    tomb = withdraw(filled, "P002")
     assert [e["export_id"] for e in tomb["exports"]] == [a.export_id, c.export_id]
     after = export(filled, tmp_path / "d")
     assert after.participants == ["P001"] and not (tmp_path / "d/sub-P002").exists()

@@ -17,6 +17,7 @@ from pathlib import Path
 from app.core.export import export
 from app.core.session import StudySession
 from app.core.storage import StudyStore
+from app.core.withdrawal import withdraw
 from tests.app.study_helpers import step_row
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -55,7 +56,7 @@ def test_withdrawal_removes_a_killed_exports_partial_folder(tmp_path: Path, pilo
     with StudyStore(db) as store:
         (row,) = store.query("SELECT status, out_path FROM exports")
         assert row == {"status": "partial", "out_path": str(partial.resolve())}
-        tomb = store.withdraw("P001")
+        tomb = withdraw(store, "P001")
         assert str(partial.resolve()) in tomb["files_deleted"] and not partial.exists()
         assert tomb["exports"] == [] and tomb["partial_exports"] == []
 
@@ -75,6 +76,6 @@ def test_next_export_cleans_dead_partials_only(tmp_path: Path, pilot) -> None:
             ["cleaned", "complete"]
         # A live writer's folder recorded for P001 is reported by withdrawal, not silently kept.
         store.record_export(live.resolve(), "study", ["P001"], "t", status="partial")
-        tomb = store.withdraw("P001")
+        tomb = withdraw(store, "P001")
         assert [p["out_path"] for p in tomb["partial_exports"]] == [str(live.resolve())]
         assert "still running" in tomb["partial_exports"][0]["reason"] and live.is_dir()

@@ -13,6 +13,7 @@ from app.core.export import export, read_tsv
 from app.core.headless_session import HeadlessOptions, SessionStopped, run_session
 from app.core.session import SessionState, StudySession
 from app.core.storage import StudyStore
+from app.core.withdrawal import withdraw
 from tests.agsa.toy import ChainEnv, ChainParticipant
 
 
@@ -59,7 +60,7 @@ def test_headless_session_fills_the_database(tmp_path: Path, pilot) -> None:
         assert set(rows) == {"agsa", "pvp"}
         # Withdrawal removes the checkpoint files too.
         paths = [c["path"] for b in blocks for c in store.checkpoints(b["block_id"])]
-        tomb = store.withdraw("P001")
+        tomb = withdraw(store, "P001")
         assert set(tomb["files_deleted"]) == set(paths) and not any(Path(p).exists() for p in paths)
 
 

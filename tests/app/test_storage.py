@@ -13,6 +13,7 @@ from app.core.migrations import MIGRATIONS, SCHEMA_VERSION
 from app.core.questionnaires import AGSA_3ITEM, NASA_TLX, make_answer
 from app.core.session import StudySession
 from app.core.storage import StudyStore
+from app.core.withdrawal import withdraw
 from tests.app.study_helpers import answers_for, complete_session, step_row
 
 
@@ -157,7 +158,7 @@ def test_injection_attempts_are_stored_verbatim_and_harmless(study_store: StudyS
     # The participant ID in a lookup is a value, not SQL.
     assert study_store.participant("P001' OR '1'='1") is None
     with pytest.raises(UserError, match="unknown participant"):
-        study_store.withdraw("P001' OR '1'='1")
+        withdraw(study_store, "P001' OR '1'='1")
     assert study_store.participant("P001") is not None
     # Even a lab's permissive pattern cannot let an ID become a path or SQL: BIDS labels only.
     for pid in ("../../etc", "P1';--", "P1/x"):
@@ -199,7 +200,7 @@ def test_withdrawal_removes_rows_and_files_and_leaves_tombstone(tmp_path: Path, 
     study_store.record_export(tmp_path / "exp2", "participant", ["P001"], "0.1")
     before = {t: study_store.query_one(f"SELECT COUNT(*) AS n FROM {t}")["n"] for t in _TABLES}  # noqa: S608
 
-    tomb = study_store.withdraw("P002", reason="asked by participant")
+    tomb = withdraw(study_store, "P002", reason="asked by participant")
 
     assert tomb["participant_id"] == "P002" and tomb["reason"] == "asked by participant" and tomb["withdrawn_utc"]
     assert [e["export_id"] for e in tomb["exports"]] == [e1]
