@@ -209,8 +209,6 @@ class AGSAConfig:
     learner_bc_weight: float = 0.0
     """Option (not in the paper): weight of an extra actor step imitating the participant's actions in D_h
     (TD3 learner, behaviour cloning beside the r_pi objective); 0 = off (paper: no learning from D_h)."""
-    gate: Literal["value", "ensemble", "failure-prediction"] = "value"
-    """Gating strategy: AGSA's value gate or a baseline gate."""
     ensemble_threshold: float = 0.01
     """EnsembleDAgger action-variance threshold (Table 7, MetaDrive)."""
     updates_per_step: float = 1.0

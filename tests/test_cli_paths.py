@@ -1,4 +1,4 @@
-"""Output paths and databases at the command line (issue 12, items 3, 4 and 7).
+"""Output paths and databases at the command line.
 
 ``simulate`` never overwrites an earlier run (only the same run, resumed, continues in its
 folder); unwritable or wrong-kind ``--out`` paths are one line and exit 2 with no half-created

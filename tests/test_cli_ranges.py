@@ -1,4 +1,4 @@
-"""Every numeric flag has a range (issue 12, item 2): outside it one line, exit 2, nothing written."""
+"""Every numeric flag has a range: outside it one line, exit 2, nothing written."""
 
 from __future__ import annotations
 

@@ -57,7 +57,7 @@ class StepResult:
 
 def canonical_physics(env: Any) -> None:
     """Put every vehicle's wheels into the same state after a reset, so an episode is a function of its
-    map seed and actions only (issue 15: replay = re-simulation).
+    map seed and actions only (replay = re-simulation).
 
     MetaDrive reuses its Bullet vehicles across episodes and ``reset`` does not reset their wheels
     (rotation, suspension velocity and force, skid): measured, one earlier step on any map moved the

@@ -235,7 +235,7 @@ ALTER TABLE withdrawals ADD COLUMN partial_exports TEXT NOT NULL DEFAULT '[]';  
 """
 
 def _add_step_pose() -> str:
-    """Issue 15: the ego car's pose after every step, so a recorded episode can be replayed and verified.
+    """The ego car's pose after every step, so a recorded episode can be replayed and verified.
 
     NULL in rows recorded before this migration (and where the env reports no pose): such episodes are
     re-simulated without the check (app.core.replay says so).

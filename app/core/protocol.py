@@ -17,7 +17,6 @@ for error messages. The schema's defaults are the only defaults of a study besid
 from __future__ import annotations
 
 import hashlib
-import importlib
 import re
 import tomllib
 from dataclasses import dataclass, fields
@@ -38,11 +37,6 @@ APP_ROOT = Path(__file__).resolve().parents[2]
 """The application folder; relative text paths in a protocol resolve against it (after the protocol's folder)."""
 PROTOCOL_DIR = APP_ROOT / "study_protocols"
 
-# Condition methods accepted until agsa/conditions.py provides the registry (issue 4's list).
-FALLBACK_METHODS = (
-    "agsa", "pvp", "rlif", "ensemble-dagger", "failure-prediction", "dagger", "bc",
-    "agsa-fp-gate", "agsa-ensemble-gate", "agsa-no-pref", "agsa-no-eval", "agsa-rpsi-as-rpi",
-)
 MAX_BLOCK_STEPS = 1_000_000
 """Upper bound of a block's steps: 50x the paper's 20K, about 28 hours at 10 Hz (10**12 is a typo)."""
 LABEL_RE = r"^[A-Za-z0-9]+(-[A-Za-z0-9]+)*$"
@@ -50,19 +44,10 @@ LABEL_RE = r"^[A-Za-z0-9]+(-[A-Za-z0-9]+)*$"
 
 
 def known_methods() -> tuple[str, ...]:
-    """Condition methods: agsa.conditions' registry plus the issue's list of planned names.
+    """Condition methods: the names in agsa.conditions' registry; any other name is an error here."""
+    from agsa.conditions import condition_names
 
-    The planned names stay accepted while their baselines are still being registered,
-    so a protocol naming them loads; building a condition that is not registered yet
-    fails at run time with the registry's own message. Any other name is an error here.
-    """
-    try:
-        mod = importlib.import_module("agsa.conditions")
-    except ModuleNotFoundError:
-        return FALLBACK_METHODS
-    names = getattr(mod, "condition_names", None)
-    registered = list(names()) if callable(names) else list(getattr(mod, "CONDITIONS", {}))
-    return tuple(dict.fromkeys([*registered, *FALLBACK_METHODS]))
+    return tuple(condition_names())
 
 
 _MAP_DEFAULTS = {f.name: f for f in fields(MapBlock)}
@@ -70,7 +55,7 @@ _MAP_DEFAULTS = {f.name: f for f in fields(MapBlock)}
 
 
 class _Model(BaseModel):
-    # strict: a string or a boolean is not a number ("1500", true), "yes" is not a boolean (issue 12, item 6).
+    # strict: a string or a boolean is not a number ("1500", true), "yes" is not a boolean.
     model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
 
 

@@ -14,7 +14,6 @@ Table 5: the three questionnaire items per condition, mean ± std over answers.
 
 from __future__ import annotations
 
-import importlib
 from collections import defaultdict
 from dataclasses import dataclass, field
 from typing import Any
@@ -24,16 +23,14 @@ import numpy as np
 from app.core.questionnaires import AGSA_3ITEM, NASA_TLX
 from app.core.storage import StudyStore
 
-HUMAN_GATED_FALLBACK = frozenset({"pvp", "rlif"})
 
+def human_gated(condition: str) -> bool:
+    """Human-gated conditions (PVP, RLIF, BC: the registry's flag) have the participant monitoring every
+    step (paper: rate 1.0). A protocol's own condition name that is not a registry name counts as agent-gated
+    (the block rows do not say which method it ran)."""
+    from agsa.conditions import condition_names, get_condition
 
-def human_gated(method: str) -> bool:
-    """Human-gated conditions (PVP, RLIF) have the participant monitoring every step (paper: rate 1.0)."""
-    try:
-        cond = importlib.import_module("agsa.conditions").get_condition(method)
-        return bool(getattr(cond, "human_gated", method in HUMAN_GATED_FALLBACK))
-    except Exception:  # noqa: BLE001 - registry absent or condition not registered: use the paper's split
-        return method in HUMAN_GATED_FALLBACK
+    return condition in condition_names() and get_condition(condition).human_gated
 
 
 @dataclass

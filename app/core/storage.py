@@ -455,7 +455,7 @@ class StudyStore:
             # Remote-operation effects (AppliedInput.as_record()); absent = none injected -> NULL.
             _opt_float(_get(rec, "latency_ms")), _opt_float(_get(rec, "input_age_ms")),
             _opt_float(_get(rec, "speedup")),
-            # The ego pose after the step (issue 15, replay); NaN or absent -> NULL.
+            # The ego pose after the step (replay); NaN or absent -> NULL.
             _finite(_get(rec, "pos_x", _get(rec, "x"))), _finite(_get(rec, "pos_y", _get(rec, "y"))),
             _finite(_get(rec, "heading")), _finite(_get(rec, "speed")),
         )

@@ -1,4 +1,4 @@
-"""Can Qt load a platform plugin here? Checked before the QApplication exists (issue 12, item 0).
+"""Can Qt load a platform plugin here? Checked before the QApplication exists.
 
 Without the plugin's system libraries Qt prints a page of advice and aborts the process
 (SIGABRT) when the QApplication is created: on a fresh Debian desktop, PySide6's xcb

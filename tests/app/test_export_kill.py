@@ -1,4 +1,4 @@
-"""A killed export (issue 12, item 5): its hidden partial folder holds participant data.
+"""A killed export: its hidden partial folder holds participant data.
 
 The export is recorded as 'partial' before it writes, so a later withdrawal removes the folder
 (its writer is dead) and a later export to the same parent cleans it; a folder whose writer is

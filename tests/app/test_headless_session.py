@@ -102,7 +102,7 @@ def test_killed_block_resumes_from_its_last_checkpoint(tmp_path: Path, pilot) ->
 
 
 def test_practice_steps_0_means_no_practice_block(tmp_path: Path, pilot) -> None:
-    """0 means 0 (issue 12, item 2): no practice block, not 'not given' (the protocol's 600 steps)."""
+    """0 means 0: no practice block, not 'not given' (the protocol's 600 steps)."""
     env = ChainEnv(length=8, danger=(5,), seed=0)
     o = HeadlessOptions(checkpoint_dir=tmp_path / "ckpt", block_steps=20, practice_steps=0, test_episodes=0)
     with StudyStore(tmp_path / "s.sqlite") as store:

@@ -211,7 +211,7 @@ def test_readme_documents_every_schema_field() -> None:
     ("practice_steps", str(10**9)), ("checkpoint_every", "false"),
 ])
 def test_strict_types_and_upper_bounds(tmp_path: Path, key: str, value: str) -> None:
-    """A string or a boolean is not a number, and 10**12 steps is refused, not started (issue 12, item 6)."""
+    """A string or a boolean is not a number, and 10**12 steps is refused, not started."""
     text = GOOD + f"\n[blocks]\n{key} = {value}\n"
     msg = problems(tmp_path, text)
     assert "1 problem" in msg and f"line {line_of(text, key + ' =')}: blocks.{key}:" in msg

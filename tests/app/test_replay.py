@@ -1,4 +1,4 @@
-"""Issue 15, part 2: replay = re-simulation, verified against a real recorded session on real MetaDrive."""
+"""Replay = re-simulation, verified against a real recorded session on real MetaDrive."""
 
 from __future__ import annotations
 

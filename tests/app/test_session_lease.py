@@ -1,4 +1,4 @@
-"""One live process owns a session (issue 12, item 1): two real processes on one real database file.
+"""One live process owns a session: two real processes on one real database file.
 
 A child process runs a session (tests/app/lease_child.py). While it lives, resuming that
 session from another process - ``main.py session --resume``, the app's "Resume selected" - is

@@ -1,4 +1,4 @@
-"""Issue 15, part 1: the ego pose on every step row, its migration, and its export (real sqlite files)."""
+"""The ego pose on every step row, its migration, and its export (real sqlite files)."""
 
 from __future__ import annotations
 

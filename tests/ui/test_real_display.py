@@ -1,4 +1,4 @@
-"""The real app on a real X server (issue 12, item 0): Xvfb from Debian, started here.
+"""The real app on a real X server: Xvfb from Debian, started here.
 
 ``main.py app`` runs as a subprocess with ``DISPLAY`` pointing at the Xvfb server and no
 ``QT_QPA_PLATFORM``, i.e. on Qt's xcb plugin, exactly as ``make run`` starts it on a desktop.

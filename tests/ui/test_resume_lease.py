@@ -1,4 +1,4 @@
-"""The app's "Resume selected" refuses a session another live process owns (issue 12, item 1)."""
+"""The app's "Resume selected" refuses a session another live process owns."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Issue 15, part 3: the review screen on a real recorded database, real widgets, real MetaDrive, offscreen."""
+"""The review screen on a real recorded database, real widgets, real MetaDrive, offscreen."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""``main.py simulate``: a headless simulated study (issue 3, item 7).
+"""``main.py simulate``: a headless simulated study.
 
     python main.py simulate --protocol study_protocols/agsa_paper.toml --condition agsa \\
         --participant expert-medium --env-steps 20000 --seed 0 --out runs/agsa-s0
@@ -62,16 +62,13 @@ def resolve_configs(protocol_path: Path | None, condition: str) -> tuple[str, AG
     if protocol_path is not None:
         if not protocol_path.exists():
             raise UserError(f"--protocol: file not found: {protocol_path}")
-        try:
-            from app.core.protocol import load_protocol
-        except ImportError:  # study-data layer absent: agsa defaults
-            log.warning("app.core.protocol unavailable; using agsa/config.py defaults")
-        else:
-            proto = load_protocol(protocol_path)
-            env_cfg = proto.env_config()
-            if condition in proto.conditions:
-                pc = proto.condition(condition)
-                method, cfg = pc.method_name, pc.agsa_config()
+        from app.core.protocol import load_protocol
+
+        proto = load_protocol(protocol_path)
+        env_cfg = proto.env_config()
+        if condition in proto.conditions:
+            pc = proto.condition(condition)
+            method, cfg = pc.method_name, pc.agsa_config()
     if method not in condition_names():
         raise UserError(f"--condition: unknown condition '{condition}'; known: {', '.join(condition_names())}")
     return method, cfg, env_cfg
@@ -232,17 +229,14 @@ SIM_ID_BASE = 900_000
 
 
 def run_recorded(spec: Any, db: Path | None, protocol_path: Path | None) -> dict[str, Any]:
-    """Run the simulation, recording its events in the study database (if the store exists)."""
+    """Run the simulation, recording its events in the study database (none: ``db`` is None)."""
     from agsa.runner import run_simulation
 
     if db is None:
         return run_simulation(spec)
-    try:
-        from app.core.recorder import Recorder
-        from app.core.storage import StudyStore
-    except ImportError:  # study-data layer absent
-        log.warning("app.core.storage unavailable; the run is not recorded in a database")
-        return run_simulation(spec)
+    from app.core.recorder import Recorder
+    from app.core.storage import StudyStore
+
     proto_name, proto_version, proto_sha, proto_text = "none", "", "", ""
     if protocol_path is not None and protocol_path.exists():
         from app.core.protocol import load_protocol
