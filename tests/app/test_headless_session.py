@@ -13,6 +13,7 @@ from app.core.export import export, read_tsv
 from app.core.headless_session import HeadlessOptions, SessionStopped, run_session
 from app.core.session import SessionState, StudySession
 from app.core.storage import StudyStore
+from app.core.withdrawal import withdraw
 from tests.agsa.toy import ChainEnv, ChainParticipant
 
 
@@ -59,7 +60,7 @@ def test_headless_session_fills_the_database(tmp_path: Path, pilot) -> None:
         assert set(rows) == {"agsa", "pvp"}
         # Withdrawal removes the checkpoint files too.
         paths = [c["path"] for b in blocks for c in store.checkpoints(b["block_id"])]
-        tomb = store.withdraw("P001")
+        tomb = withdraw(store, "P001")
         assert set(tomb["files_deleted"]) == set(paths) and not any(Path(p).exists() for p in paths)
 
 
@@ -101,7 +102,7 @@ def test_killed_block_resumes_from_its_last_checkpoint(tmp_path: Path, pilot) ->
 
 
 def test_practice_steps_0_means_no_practice_block(tmp_path: Path, pilot) -> None:
-    """0 means 0 (issue 12, item 2): no practice block, not 'not given' (the protocol's 600 steps)."""
+    """0 means 0: no practice block, not 'not given' (the protocol's 600 steps)."""
     env = ChainEnv(length=8, danger=(5,), seed=0)
     o = HeadlessOptions(checkpoint_dir=tmp_path / "ckpt", block_steps=20, practice_steps=0, test_episodes=0)
     with StudyStore(tmp_path / "s.sqlite") as store:
