@@ -1,121 +1,44 @@
-"""The condition registry: a name -> how to build its gate, gate learner, learner and reward source.
+"""The condition registry: every condition by name, listed here in one place.
 
-A condition is configuration, not a fork of the loop (issue 3, item 5). The AGSA
-ablations of Table 2 are switches on AGSAConfig; baselines (agsa/baselines/) register
-their own entries here with ``register_condition``.
+Names are what protocols and ``--condition`` / ``--conditions`` use:
 
-Agent-gated conditions ask the gate at every agent step; human-gated ones
-(``human_gated=True``) ask ``participant.wants_takeover`` instead, and the participant
-keeps control while it stays true (at least T steps).
+=====================  ===========  ===========================================  ====================================
+name                   gating       gate                                         learner
+=====================  ===========  ===========================================  ====================================
+agsa                   agent        AGSA's value gate (paper §3.5)               TD3 on r_pi = -1/0
+agsa-selective         agent        value gate, centred I, penalties, epsilon    TD3 on r_pi (+ failures)
+agsa-no-pref ...       agent        value gate, an ablation of Table 2           TD3 on r_pi (or r_psi)
+pvp                    human        participant.wants_takeover (with lapses)     TD3 + PVP proxy values, reward-free
+rlif                   human        participant.wants_takeover                   TD3 on r = -1 before a takeover
+ensemble-dagger        agent        ensemble variance > 0.01 (Table 7)           ensemble of 5 BC policies
+failure-prediction     agent        classifier of the participant's decisions    BC + next-state reconstruction
+dagger                 agent        random switch (dagger_switch_prob)           BC
+bc                     participant  the participant always drives                BC
+agsa-fp-gate           agent        failure-prediction classifier                AGSA's TD3 on r_pi
+agsa-ensemble-gate     agent        variance of a BC ensemble trained on D_h     AGSA's TD3 on r_pi
+agsa-lambda-0.01 ...   agent        AGSA's value gate, lambda / T of Table 3     AGSA's TD3 on r_pi
+=====================  ===========  ===========================================  ====================================
+
+What a condition is (``Condition``, AGSA's default factories) is in agsa/condition.py; the baselines'
+gates and learners are built by agsa/baselines/factories.py. Neither imports this module, so the
+registry is built when it is imported, with no import cycle and no registration as a side effect.
+
+The baselines that learn from neither I(s_t) nor p_t turn both prompts off (``use_eval_feedback``,
+``use_pref_feedback`` = False), so a participant is not asked questions nobody reads.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
-import torch
+from agsa.baselines import factories as f
+from agsa.condition import Condition
+from agsa.config import ConfigError
 
-from agsa.config import AGSAConfig, ConfigError, with_overrides
-from agsa.gating import Gate, GateLearner, ValueGate, ValueGateLearner
-from agsa.learners import ActingPolicy, Learner, build_learner, build_policy
-from agsa.reward_sources import LearnerRewardSource, PreferenceModelReward, ProxyReward
+__all__ = ["CONDITIONS", "Condition", "condition_names", "get_condition", "register_condition"]
 
-GateFactory = Callable[[int, int, AGSAConfig, np.random.Generator], Gate]
-GateLearnerFactory = Callable[[int, int, AGSAConfig], "GateLearner | None"]
-LearnerFactory = Callable[[int, int, AGSAConfig, torch.Generator], Learner]
-PolicyFactory = Callable[[int, int, AGSAConfig, np.random.Generator], ActingPolicy]
-RewardSourceFactory = Callable[[AGSAConfig], LearnerRewardSource]
-TakeoverRule = Callable[[Any, Any], bool]
-"""(participant, DriveContext) -> does the participant take over now (human-gated conditions)."""
-
-
-def value_gate(obs_dim: int, act_dim: int, cfg: AGSAConfig, rng: np.random.Generator) -> Gate:
-    return ValueGate(obs_dim, cfg.gating, rng)
-
-
-def value_gate_learner(obs_dim: int, act_dim: int, cfg: AGSAConfig) -> GateLearner:
-    return ValueGateLearner(obs_dim, cfg)
-
-
-def default_learner(obs_dim: int, act_dim: int, cfg: AGSAConfig, gen: torch.Generator) -> Learner:
-    return build_learner(obs_dim, act_dim, cfg.learner, gen)
-
-
-def default_policy(obs_dim: int, act_dim: int, cfg: AGSAConfig, rng: np.random.Generator) -> ActingPolicy:
-    return build_policy(obs_dim, act_dim, cfg.learner, rng)
-
-
-def default_reward_source(cfg: AGSAConfig) -> LearnerRewardSource:
-    return PreferenceModelReward() if cfg.rpsi_as_rpi else ProxyReward()
-
-
-@dataclass(frozen=True)
-class Condition:
-    """One experimental condition (a column of Table 2 or Table 4)."""
-
-    name: str
-    description: str
-    overrides: dict[str, Any] = field(default_factory=dict)
-    """Applied to the run's AGSAConfig (dotted like with_overrides), e.g. {'use_pref_feedback': False}."""
-    human_gated: bool = False
-    """True: the participant decides when to take over (PVP, RLIF); no gate is asked."""
-    make_gate: GateFactory | None = value_gate
-    make_gate_learner: GateLearnerFactory = value_gate_learner
-    make_learner: LearnerFactory = default_learner
-    """Training side of the learner. A ``BufferLearner`` (agsa/learners/base.py) samples the buffers
-    itself: the trainer calls its ``update_from_buffers`` instead of sampling D_l."""
-    make_policy: PolicyFactory = default_policy
-    """Acting side of the learner (must load what the learner's ``publish()`` returns)."""
-    make_reward_source: RewardSourceFactory = default_reward_source
-    labels_takeovers: bool = False
-    """True: at every agent step the loop asks ``participant.wants_takeover`` and writes the
-    answer to D_t (buffers.d_t) for gates that imitate takeover decisions (failure prediction)."""
-    takeover_rule: TakeoverRule | None = None
-    """Human-gated: replaces ``participant.wants_takeover`` (e.g. BC: the participant always drives)."""
-
-    def config(self, base: AGSAConfig) -> AGSAConfig:
-        """The run's configuration with this condition's switches applied."""
-        return with_overrides(base, self.overrides) if self.overrides else base
-
-    def asks_evaluation(self, cfg: AGSAConfig) -> bool:
-        """Whether the participant is asked I(s_t) after each segment."""
-        return not self.human_gated and cfg.use_eval_feedback
-
-    def asks_preference(self, cfg: AGSAConfig) -> bool:
-        """Whether the participant is asked p_t (needed for r_psi in r_g or as r_pi)."""
-        return not self.human_gated and (cfg.use_pref_feedback or cfg.rpsi_as_rpi)
-
-
-CONDITIONS: dict[str, Condition] = {}
-
-
-def register_condition(cond: Condition) -> Condition:
-    """Add (or replace) a condition; returns it so modules can register at import."""
-    CONDITIONS[cond.name] = cond
-    return cond
-
-
-def get_condition(name: str) -> Condition:
-    _load_baselines()
-    if name not in CONDITIONS:
-        raise ConfigError(f"unknown condition '{name}'; known: {', '.join(sorted(CONDITIONS))}")
-    return CONDITIONS[name]
-
-
-def condition_names() -> list[str]:
-    _load_baselines()
-    return sorted(CONDITIONS)
-
-
-def _load_baselines() -> None:
-    """Baselines register themselves on import of agsa.baselines (if that package defines any)."""
-    import agsa.baselines  # noqa: F401
-
-
-register_condition(Condition("agsa", "AGSA (paper §3.5): value gate, r_g = I + lambda sum r_psi, r_pi = -1/0"))
+NO_FEEDBACK = {"use_eval_feedback": False, "use_pref_feedback": False}
+"""Conditions that use no evaluative or preference answer do not ask for them."""
 
 SELECTIVE_OVERRIDES: dict[str, Any] = {
     "failure_as_takeover": True,
@@ -142,31 +65,131 @@ something to learn from (BENCHMARKS.md, "AGSA learns to drive"; none is in the p
   (a centred gate that stopped asking never learns where asking pays); an exploratory takeover gives the
   learner no -1 (a coin flip says nothing about its action)."""
 
-register_condition(
+AGSA_CONDITIONS = [
+    Condition("agsa", "AGSA (paper §3.5): value gate, r_g = I + lambda sum r_psi, r_pi = -1/0"),
     Condition(
         "agsa-selective",
         "AGSA + centred I, missed-takeover and failure penalties, gate exploration (not in the paper; measured)",
         overrides=SELECTIVE_OVERRIDES,
-    )
-)
-register_condition(
+    ),
+    # Table 2: the ablations of AGSA's feedback (its gate ablations are below, with the baselines' gates).
     Condition(
         "agsa-no-pref",
         "AGSA w/o human preference feedback: the lambda r_psi term removed from r_g",
         overrides={"use_pref_feedback": False},
-    )
-)
-register_condition(
+    ),
     Condition(
         "agsa-no-eval",
         "AGSA w/o human evaluative feedback: I(s_t) removed from r_g",
         overrides={"use_eval_feedback": False},
-    )
-)
-register_condition(
+    ),
     Condition(
         "agsa-rpsi-as-rpi",
         "AGSA w/ r_psi as r_pi: the learner is trained on the preference reward model",
         overrides={"rpsi_as_rpi": True},
-    )
-)
+    ),
+]
+
+BASELINES = [
+    Condition(
+        "pvp",
+        "PVP (Peng et al. 2023): human-gated; TD3 critic pushed to +1 on the participant's actions and -1 on "
+        "the agent's at takeover steps, TD elsewhere, reward-free",
+        human_gated=True,
+        make_gate=None,
+        make_gate_learner=f.no_gate_learner,
+        make_learner=f.pvp_learner,
+    ),
+    Condition(
+        "rlif",
+        "RLIF (Luo et al. 2024): human-gated; off-policy TD3 with reward -1 on the transition before a "
+        "takeover, 0 otherwise",
+        human_gated=True,
+        make_gate=None,
+        make_gate_learner=f.no_gate_learner,
+        make_learner=f.rlif_learner,
+    ),
+    Condition(
+        "ensemble-dagger",
+        "EnsembleDAgger (Menda et al. 2019): takeover when the BC ensemble's action variance exceeds "
+        "ensemble_threshold; the ensemble imitates the participant",
+        overrides=NO_FEEDBACK,
+        make_gate=f.ensemble_gate,
+        make_gate_learner=f.ensemble_gate_learner,
+        make_learner=f.ensemble_learner,
+        make_policy=f.ensemble_policy,
+    ),
+    Condition(
+        "failure-prediction",
+        "Failure prediction (Liu et al. 2023a): a gate imitating the participant's takeover decisions; "
+        "learner trained by imitation + next-state reconstruction",
+        overrides=NO_FEEDBACK,
+        make_gate=f.fp_gate,
+        make_gate_learner=f.fp_gate_learner,
+        make_learner=f.fp_learner,
+        make_policy=f.fp_policy,
+        labels_takeovers=True,
+    ),
+    Condition(
+        "dagger",
+        "DAgger (Ross et al. 2011): random switches to the participant; the learner imitates the participant",
+        overrides=NO_FEEDBACK,
+        make_gate=f.random_gate,
+        make_gate_learner=f.no_gate_learner,
+        make_learner=f.bc_learner,
+        make_policy=f.bc_policy,
+    ),
+    Condition(
+        "bc",
+        "BC: the participant drives throughout; the learner imitates the participant's data",
+        human_gated=True,
+        make_gate=None,
+        make_gate_learner=f.no_gate_learner,
+        make_learner=f.bc_learner,
+        make_policy=f.bc_policy,
+        takeover_rule=f.participant_always_drives,
+    ),
+    Condition(
+        "agsa-fp-gate",
+        "AGSA w/ failure prediction (Table 2): the gate imitates the participant's takeover decisions; "
+        "the learner is AGSA's, on r_pi",
+        overrides=NO_FEEDBACK,
+        make_gate=f.fp_gate,
+        make_gate_learner=f.fp_gate_learner,
+        labels_takeovers=True,
+    ),
+    Condition(
+        "agsa-ensemble-gate",
+        "AGSA w/ ensemble (Table 2): the gate is the action variance of a BC ensemble trained on the "
+        "participant's data; the learner is AGSA's, on r_pi",
+        overrides=NO_FEEDBACK,
+        make_gate=f.ensemble_gate,
+        make_gate_learner=f.ensemble_gate_learner,
+    ),
+    # Table 3: the hyperparameter variants of AGSA.
+    Condition("agsa-lambda-0.01", "AGSA w/ lambda = 0.01 (Table 3)", overrides={"pref_reward_ratio": 0.01}),
+    Condition("agsa-lambda-0.1", "AGSA w/ lambda = 0.1 (Table 3)", overrides={"pref_reward_ratio": 0.1}),
+    Condition("agsa-T-2", "AGSA w/ T = 2 (Table 3)", overrides={"takeover_steps": 2}),
+    Condition("agsa-T-10", "AGSA w/ T = 10 (Table 3)", overrides={"takeover_steps": 10}),
+]
+
+CONDITIONS: dict[str, Condition] = {c.name: c for c in AGSA_CONDITIONS + BASELINES}
+"""Every condition by name."""
+
+
+def register_condition(cond: Condition) -> Condition:
+    """Add (or replace) a condition, e.g. a test's own; returns it."""
+    CONDITIONS[cond.name] = cond
+    return cond
+
+
+def get_condition(name: str) -> Condition:
+    """The condition of that name (ConfigError naming the known ones if there is none)."""
+    if name not in CONDITIONS:
+        raise ConfigError(f"unknown condition '{name}'; known: {', '.join(sorted(CONDITIONS))}")
+    return CONDITIONS[name]
+
+
+def condition_names() -> list[str]:
+    """Every registered name, sorted."""
+    return sorted(CONDITIONS)

@@ -1,6 +1,3 @@
-"""Baseline conditions (PVP, RLIF, EnsembleDAgger, failure prediction, DAgger, BC) and AGSA's ablations.
-
-Importing the package registers every condition in ``agsa.conditions`` (see ``conditions.py``).
+"""Baselines (PVP, RLIF, EnsembleDAgger, failure prediction, DAgger, BC): their gates and learners,
+and in ``factories.py`` the factories the registry (agsa/conditions.py) builds conditions from.
 """
-
-from agsa.baselines import conditions as _conditions  # noqa: F401  (registers the conditions)

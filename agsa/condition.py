@@ -1,0 +1,90 @@
+"""What a condition is: the ``Condition`` type and AGSA's own factories (its gate, gate learner,
+learner, acting policy and reward source), which a condition uses unless it names others.
+
+A condition is configuration, not a fork of the loop: the AGSA ablations of Table 2 are switches
+on AGSAConfig, the baselines (agsa/baselines/factories.py) swap factories. Every condition by
+name is in the registry, agsa/conditions.py.
+
+Agent-gated conditions ask the gate at every agent step; human-gated ones
+(``human_gated=True``) ask ``participant.wants_takeover`` instead, and the participant
+keeps control while it stays true (at least T steps).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+
+from agsa.config import AGSAConfig, with_overrides
+from agsa.gating import Gate, GateLearner, ValueGate, ValueGateLearner
+from agsa.learners import ActingPolicy, Learner, build_learner, build_policy
+from agsa.reward_sources import LearnerRewardSource, PreferenceModelReward, ProxyReward
+
+GateFactory = Callable[[int, int, AGSAConfig, np.random.Generator], Gate]
+GateLearnerFactory = Callable[[int, int, AGSAConfig], "GateLearner | None"]
+LearnerFactory = Callable[[int, int, AGSAConfig, torch.Generator], Learner]
+PolicyFactory = Callable[[int, int, AGSAConfig, np.random.Generator], ActingPolicy]
+RewardSourceFactory = Callable[[AGSAConfig], LearnerRewardSource]
+TakeoverRule = Callable[[Any, Any], bool]
+"""(participant, DriveContext) -> does the participant take over now (human-gated conditions)."""
+
+
+def value_gate(obs_dim: int, act_dim: int, cfg: AGSAConfig, rng: np.random.Generator) -> Gate:
+    return ValueGate(obs_dim, cfg.gating, rng)
+
+
+def value_gate_learner(obs_dim: int, act_dim: int, cfg: AGSAConfig) -> GateLearner:
+    return ValueGateLearner(obs_dim, cfg)
+
+
+def default_learner(obs_dim: int, act_dim: int, cfg: AGSAConfig, gen: torch.Generator) -> Learner:
+    return build_learner(obs_dim, act_dim, cfg.learner, gen)
+
+
+def default_policy(obs_dim: int, act_dim: int, cfg: AGSAConfig, rng: np.random.Generator) -> ActingPolicy:
+    return build_policy(obs_dim, act_dim, cfg.learner, rng)
+
+
+def default_reward_source(cfg: AGSAConfig) -> LearnerRewardSource:
+    return PreferenceModelReward() if cfg.rpsi_as_rpi else ProxyReward()
+
+
+@dataclass(frozen=True)
+class Condition:
+    """One experimental condition (a column of Table 2 or Table 4)."""
+
+    name: str
+    description: str
+    overrides: dict[str, Any] = field(default_factory=dict)
+    """Applied to the run's AGSAConfig (dotted like with_overrides), e.g. {'use_pref_feedback': False}."""
+    human_gated: bool = False
+    """True: the participant decides when to take over (PVP, RLIF); no gate is asked."""
+    make_gate: GateFactory | None = value_gate
+    make_gate_learner: GateLearnerFactory = value_gate_learner
+    make_learner: LearnerFactory = default_learner
+    """Training side of the learner. A ``BufferLearner`` (agsa/learners/base.py) samples the buffers
+    itself: the trainer calls its ``update_from_buffers`` instead of sampling D_l."""
+    make_policy: PolicyFactory = default_policy
+    """Acting side of the learner (must load what the learner's ``publish()`` returns)."""
+    make_reward_source: RewardSourceFactory = default_reward_source
+    labels_takeovers: bool = False
+    """True: at every agent step the loop asks ``participant.wants_takeover`` and writes the
+    answer to D_t (buffers.d_t) for gates that imitate takeover decisions (failure prediction)."""
+    takeover_rule: TakeoverRule | None = None
+    """Human-gated: replaces ``participant.wants_takeover`` (e.g. BC: the participant always drives)."""
+
+    def config(self, base: AGSAConfig) -> AGSAConfig:
+        """The run's configuration with this condition's switches applied."""
+        return with_overrides(base, self.overrides) if self.overrides else base
+
+    def asks_evaluation(self, cfg: AGSAConfig) -> bool:
+        """Whether the participant is asked I(s_t) after each segment."""
+        return not self.human_gated and cfg.use_eval_feedback
+
+    def asks_preference(self, cfg: AGSAConfig) -> bool:
+        """Whether the participant is asked p_t (needed for r_psi in r_g or as r_pi)."""
+        return not self.human_gated and (cfg.use_pref_feedback or cfg.rpsi_as_rpi)
