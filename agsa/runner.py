@@ -26,6 +26,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from agsa import table4
 from agsa.block import TRAIN_LOG_EVERY, BlockHooks, BlockRunner, BlockSchedule
 from agsa.checkpoint import load_checkpoint, save_checkpoint
 from agsa.conditions import get_condition
@@ -102,8 +103,8 @@ class _Clock:
 
 
 def human_involvement(stats: Any, human_gated: bool) -> int:
-    """Table 4's 'human involvement steps': acting steps, plus monitoring steps when human-gated."""
-    return int(stats.env_steps if human_gated else stats.human_steps)
+    """Table 4's 'human involvement steps' of the loop's stats so far (agsa/table4.py defines them)."""
+    return table4.human_involvement(stats.env_steps, stats.human_steps, human_gated)
 
 
 def run_simulation(

@@ -100,16 +100,19 @@ def test_table_is_mean_and_std_over_seeds(tmp_path):
     rows = {r["condition"]: r for r in bench.write_outputs(tmp_path, cells)}
     pvp = rows["pvp"]
     assert pvp["seeds"] == 2 and pvp["attention_rate"] == 1.0
-    assert pvp["test_success_rate"] == 0.5 and pvp["test_success_rate_std"] == 0.5
+    # Sample std (ddof = 1, agsa/table4.py): of (0, 1) it is sqrt(0.5); one seed has none.
+    assert pvp["test_success_rate"] == 0.5 and pvp["test_success_rate_std"] == pytest.approx(0.5**0.5)
     assert pvp["test_return"] == 20.0 and pvp["total_safety_cost"] == 10.5
     assert rows["agsa"]["attention_rate"] == 0.25
     md = (tmp_path / "table.md").read_text()
     assert "| pvp | expert-medium | 2 | 100 (1.000) |" in md
+    assert "mean ± sample std (ddof = 1) over seeds" in md
+    assert "| agsa | expert-medium | 1 | 25 (0.250) | 100 | 10.0 | 50.00 |" in md  # one seed: the mean alone
     assert "The paper's Table 4" in md and "263.56" in md  # the paper's AGSA row beside ours
     with (tmp_path / "table.csv").open() as fh:
         got = {r["condition"]: r for r in csv.DictReader(fh)}
-    assert float(got["pvp"]["test_return_std"]) == 10.0
-    assert float(got["pvp"]["test_route_completion"]) == 0.25 and "| 0.25 ± 0.25 |" in md
+    assert float(got["pvp"]["test_return_std"]) == pytest.approx(200**0.5)
+    assert float(got["pvp"]["test_route_completion"]) == 0.25 and "| 0.25 ± 0.35 |" in md
     assert (tmp_path / "learning_curves.png").stat().st_size > 1000
 
 

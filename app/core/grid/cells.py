@@ -1,0 +1,218 @@
+"""The grid's cells: what they are, whether they have finished, and running one as a subprocess.
+
+Every cell is one ``main.py simulate`` subprocess writing into ``OUT/cells/<cond>__<participant>__s<seed>/``.
+A cell whose ``metrics.json`` exists and parses has finished and is not rerun; with
+``--checkpoint-every`` a cell interrupted mid-run resumes from its own ``checkpoint.pt``.
+``OUT/grid.json`` pins the settings every cell shares; ``OUT/benchmark.lock`` holds the PID of the
+one benchmark working in the folder.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from agsa.errors import UserError
+from app.core import cli_args
+
+MAIN = Path(__file__).resolve().parents[3] / "main.py"
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One run of the grid: a condition, a simulated participant, a seed."""
+
+    condition: str
+    participant: str
+    seed: int
+
+    @property
+    def key(self) -> str:
+        """The cell's folder name under ``OUT/cells/``."""
+        return f"{self.condition}__{self.participant}__s{self.seed}"
+
+
+def cell_dir(out: Path, cell: Cell) -> Path:
+    return out / "cells" / cell.key
+
+
+def _split(text: str, what: str) -> list[str]:
+    items = [x.strip() for x in text.split(",") if x.strip()]
+    if not items:
+        raise UserError(f"--{what} is empty")
+    if len(set(items)) != len(items):
+        raise UserError(f"--{what} lists a value twice: {text}")
+    return items
+
+
+def parse_grid(args: argparse.Namespace) -> list[Cell]:
+    """The cells of the grid, after checking every name the user gave."""
+    from agsa.conditions import condition_names
+    from agsa.participants.simulated import load_profiles
+
+    conditions = _split(args.conditions, "conditions")
+    # A protocol's own conditions (e.g. agsa-budget, a method with overrides) are cells too:
+    # `simulate` resolves them against the same protocol.
+    known = [*condition_names(), *(n for n in _protocol_conditions(args.protocol) if n not in condition_names())]
+    bad = [c for c in conditions if c not in known]
+    if bad:
+        raise UserError(f"--conditions: unknown condition(s) {', '.join(bad)}; known: {', '.join(known)}")
+    participants = [p.removeprefix("sim:") for p in _split(args.participants, "participants")]
+    profiles = load_profiles()
+    bad = [p for p in participants if p not in profiles]
+    if bad:
+        raise UserError(f"--participants: unknown profile(s) {', '.join(bad)}; known: {', '.join(sorted(profiles))}")
+    try:
+        seeds = [int(s) for s in _split(args.seeds, "seeds")]
+    except ValueError:
+        raise UserError(f"--seeds must be comma-separated integers, got '{cli_args.shorten(args.seeds)}'") from None
+    bad_seeds = [s for s in seeds if not 0 <= s <= cli_args.MAX_SEED]
+    if bad_seeds:
+        raise UserError(f"--seeds must be from 0 to {cli_args.MAX_SEED}, got {bad_seeds[0]}")
+    if args.env_steps < 1:
+        raise UserError(f"--env-steps must be at least 1, got {args.env_steps}")
+    # Seed-major: an interrupted grid has every condition at the first seed before any second seed.
+    return [Cell(c, p, s) for s in seeds for c in conditions for p in participants]
+
+
+def _protocol_conditions(protocol: str | Path) -> list[str]:
+    """Condition names the protocol defines, or [] if it cannot be read (reported later)."""
+    from app.core.protocol import load_protocol
+
+    try:
+        return list(load_protocol(Path(protocol)).conditions)
+    except (UserError, OSError):
+        return []
+
+
+def grid_settings(args: argparse.Namespace) -> dict[str, Any]:
+    """The settings every cell shares (what grid.json pins)."""
+    return {
+        "protocol": str(Path(args.protocol).resolve()),
+        "env_steps": int(args.env_steps),
+        "test_episodes": args.test_episodes,
+        "eval_every": args.eval_every,
+        "eval_episodes": args.eval_episodes,
+        "set": list(args.set),
+        "checkpoint_every": args.checkpoint_every,
+    }
+
+
+def pin_settings(out: Path, settings: dict[str, Any]) -> None:
+    """Refuse to mix results of different settings in one folder."""
+    path = out / "grid.json"
+    if path.exists():
+        old = json.loads(path.read_text())
+        # Empty and absent mean the same (a folder made before a setting existed).
+        diff = {k: (old.get(k), v) for k, v in settings.items() if (old.get(k) or None) != (v or None)}
+        if diff:
+            what = "; ".join(f"{k}: {a!r} there, {b!r} now" for k, (a, b) in diff.items())
+            raise UserError(f"{path} was made with other settings ({what}); use another --out")
+        return
+    out.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(settings, indent=2) + "\n")
+
+
+def load_settings(out: Path) -> dict[str, Any] | None:
+    """The settings grid.json pinned, or None before the first run."""
+    path = out / "grid.json"
+    return json.loads(path.read_text()) if path.exists() else None
+
+
+@contextmanager
+def lock(out: Path) -> Iterator[None]:
+    """One benchmark per folder: a second one would run the same unfinished cells twice."""
+    path = out / "benchmark.lock"
+    pid = path.read_text().strip() if path.exists() else ""
+    if pid.isdigit() and not _alive(int(pid)):
+        path.unlink(missing_ok=True)  # left behind by a benchmark that was killed
+    try:
+        fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+    except FileExistsError:
+        raise UserError(
+            f"{out} is in use by another benchmark (pid {pid or '?'}); remove {path} if it is not running"
+        ) from None
+    with os.fdopen(fd, "w") as fh:
+        fh.write(str(os.getpid()))
+    try:
+        yield
+    finally:
+        path.unlink(missing_ok=True)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def load_metrics(cell_dir: Path) -> dict[str, Any] | None:
+    """A finished cell's metrics, or None if the cell has not finished (missing or partial file)."""
+    path = cell_dir / "metrics.json"
+    try:
+        return json.loads(path.read_text())
+    except (FileNotFoundError, json.JSONDecodeError):
+        return None
+
+
+def unfinished(out: Path, cells: list[Cell]) -> list[Cell]:
+    """The cells still to run."""
+    return [c for c in cells if load_metrics(cell_dir(out, c)) is None]
+
+
+def simulate_command(cell: Cell, settings: dict[str, Any], cell_dir: Path) -> list[str]:
+    """The ``main.py simulate`` command line of one cell."""
+    cmd = [
+        sys.executable, str(MAIN), "simulate",
+        "--protocol", settings["protocol"],
+        "--condition", cell.condition,
+        "--participant", cell.participant,
+        "--seed", str(cell.seed),
+        "--env-steps", str(settings["env_steps"]),
+        "--out", str(cell_dir),
+        "--no-progress",
+        # The participant alone scores the same under every condition: once per participant x seed.
+        "--participant-alone-cache", str(cell_dir.parent.parent / "participant_alone" / f"{cell.participant}__s{cell.seed}.json"),
+    ]
+    if settings["test_episodes"] is not None:
+        cmd += ["--test-episodes", str(settings["test_episodes"])]
+    if settings["eval_every"] is not None:
+        cmd += ["--eval-every", str(settings["eval_every"])]
+    if settings["eval_episodes"] is not None:
+        cmd += ["--eval-episodes", str(settings["eval_episodes"])]
+    for item in settings.get("set", []):
+        cmd += ["--set", item]
+    if settings.get("checkpoint_every"):
+        cmd += ["--checkpoint-every", str(settings["checkpoint_every"])]
+        # An interrupted cell continues from its last checkpoint instead of starting over.
+        if (cell_dir / "checkpoint.pt").exists():
+            cmd += ["--resume", str(cell_dir / "checkpoint.pt")]
+    return cmd
+
+
+def run_cell(cell: Cell, settings: dict[str, Any], out: Path) -> tuple[Cell, bool, float]:
+    """One simulate subprocess; its output goes to the cell's log.txt. Returns (cell, ok, seconds)."""
+    folder = cell_dir(out, cell)
+    folder.mkdir(parents=True, exist_ok=True)
+    env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1", PYTHONPATH=str(MAIN.parent))
+    cmd = simulate_command(cell, settings, folder)
+    t0 = time.monotonic()
+    with (folder / "log.txt").open("a") as fh:
+        fh.write(f"$ {' '.join(cmd)}\n")
+        fh.flush()
+        rc = subprocess.call(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env, cwd=MAIN.parent)
+    ok = rc == 0 and load_metrics(folder) is not None
+    return cell, ok, time.monotonic() - t0
