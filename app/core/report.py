@@ -262,7 +262,8 @@ def write_report(store: StudyStore, out: str | Path, block_id: int | None = None
         "n_completed": sum(1 for s in store.sessions() if s["status"] == "completed"),
         "n_withdrawn": len(store.tombstones()),
         "protocols": sorted({(s["protocol_name"], s["protocol_sha256"][:12]) for s in store.sessions()}),
-        "table4": rd.table4(blocks), "table5": rd.table5(store), "trajectory_caption": caption,
+        "table4": rd.table4(blocks), "table5": rd.table5(store),
+        "std_caption": rd.STD_CAPTION, "std_table5": rd.STD_CAPTION_TABLE5, "trajectory_caption": caption,
         "tlx": {c: rd.fmt_ms(rd.mean_std(v), 1) for c, v in sorted(rd.raw_tlx(store).items())},
         "maps": maps,
     }
@@ -286,21 +287,22 @@ Protocols: {% for n, h in protocols %}{{ n }} ({{ h }}){% if not loop.last %}, {
 {{ n_withdrawn }} withdrawn (their data removed).</p>
 
 <h2>Table 4 shape: training and held-out testing per condition</h2>
-<p>Mean ± standard deviation over participants' blocks. Human involvement counts every step for
+<p>{{ std_caption | capitalize }}. Human involvement counts every step for
 human-gated conditions (the participant monitors throughout, as in the paper) and the participant's
 control steps for agent-gated ones; the attention rate is in brackets. Test metrics are the learning
-agent alone on the held-out maps (the block's last evaluation).</p>
+agent alone on the held-out maps (the block's last evaluation); route completion is not in the paper's
+table (it separates methods whose success rate is the same).</p>
 <table><tr><th>Condition</th><th>Blocks</th><th>Gating</th><th>Human involvement steps (rate)</th>
 <th>Environment steps</th><th>Total safety cost</th><th>Test episodic return</th>
-<th>Test episodic safety cost</th><th>Test success rate</th></tr>
+<th>Test episodic safety cost</th><th>Test success rate</th><th>Test route completion</th></tr>
 {% for r in table4 %}<tr><td>{{ r.condition }}</td><td>{{ r.n }}</td><td>{{ r.gating }}</td>
 <td>{{ r.involvement }}</td><td>{{ r.env_steps }}</td><td>{{ r.total_cost }}</td><td>{{ r.test_return }}</td>
-<td>{{ r.test_cost }}</td><td>{{ r.test_success }}</td></tr>
-{% else %}<tr><td colspan="9">no condition blocks recorded yet</td></tr>{% endfor %}
+<td>{{ r.test_cost }}</td><td>{{ r.test_success }}</td><td>{{ r.test_route_completion }}</td></tr>
+{% else %}<tr><td colspan="10">no condition blocks recorded yet</td></tr>{% endfor %}
 </table>
 
 <h2>Table 5 shape: user study per condition</h2>
-<p>The paper's items (Appendix C.3), 1-5; mean ± standard deviation over answers.</p>
+<p>The paper's items (Appendix C.3), 1-5; {{ std_table5 }}.</p>
 <table><tr><th>Condition</th><th>Answers</th><th>Devotion (↓)</th><th>Anxiety (↓)</th><th>Performance (↑)</th></tr>
 {% for r in table5 %}<tr><td>{{ r.condition }}</td><td>{{ r.n }}</td><td>{{ r.devotion }}</td><td>{{ r.anxiety }}</td>
 <td>{{ r.performance }}</td></tr>

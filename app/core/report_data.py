@@ -5,11 +5,12 @@ each attempt, the steps before the next attempt's start step (the next attempt
 restarted from a checkpoint at that step and re-drove the rest). Practice blocks are
 left out of every number.
 
-Table 4 (paper §4.2): training — human involvement steps (and the attention rate,
-human steps / environment steps), environment steps, total safety cost; testing on
-held-out maps — episodic return, episodic safety cost, success rate of the learning
-agent alone (the block's last evaluation). Mean ± std over participants.
-Table 5: the three questionnaire items per condition, mean ± std over answers.
+Table 4 (paper §4.2), computed by agsa/table4.py from each block's steps and its last
+evaluation: training — human involvement steps (and the attention rate), environment steps,
+total safety cost; testing on held-out maps — episodic return, episodic safety cost, success
+rate and route completion of the learning agent alone. Mean ± sample std (ddof = 1) over
+participants' blocks, the one convention of agsa/table4.py.
+Table 5: the three questionnaire items per condition, mean ± sample std over answers (the same).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from agsa import table4 as t4
 from app.core.questionnaires import AGSA_3ITEM, NASA_TLX
 from app.core.storage import StudyStore
 
@@ -61,7 +63,7 @@ class BlockMetrics:
         return float(sum(s["cost"] for s in self.steps))
 
     def involvement_steps(self, gated_by_human: bool) -> int:
-        return self.env_steps if gated_by_human else self.human_steps
+        return t4.human_involvement(self.env_steps, self.human_steps, gated_by_human)
 
     @property
     def last_evaluation(self) -> dict[str, Any] | None:
@@ -100,38 +102,48 @@ def block_metrics(store: StudyStore) -> list[BlockMetrics]:
     return out
 
 
-def mean_std(xs: list[float]) -> tuple[float, float, int]:
-    arr = np.asarray([x for x in xs if x is not None and np.isfinite(x)], dtype=float)
-    if arr.size == 0:
-        return float("nan"), float("nan"), 0
-    return float(arr.mean()), float(arr.std(ddof=1)) if arr.size > 1 else 0.0, int(arr.size)
+STD_CAPTION = t4.std_caption("participants' blocks")
+"""The spread caption of the report's Table 4."""
+STD_CAPTION_TABLE5 = t4.std_caption("answers")
+"""The spread caption of the report's Table 5 (the same convention)."""
 
 
-def fmt_ms(ms: tuple[float, float, int], digits: int = 2) -> str:
-    m, s, n = ms
-    if n == 0:
-        return "—"
-    return f"{m:.{digits}f} ± {s:.{digits}f}"
+def mean_std(xs: list[float]) -> t4.Stat:
+    """Mean, sample std (ddof = 1) and count of the finite values (agsa/table4.py)."""
+    return t4.mean_std(xs)
+
+
+def fmt_ms(ms: t4.Stat, digits: int = 2) -> str:
+    return t4.fmt(ms, digits, empty="—")
+
+
+def run_row(b: BlockMetrics, gated_by_human: bool) -> t4.RunRow:
+    """One block's Table 4 row: its steps, and its last evaluation on the held-out maps."""
+    e = b.last_evaluation or {}
+    return t4.run_row(
+        env_steps=b.env_steps, human_control_steps=b.human_steps, human_gated=gated_by_human,
+        total_safety_cost=b.total_cost, test_return=e.get("return_mean"), test_cost=e.get("cost_mean"),
+        test_success_rate=e.get("success_rate"), test_route_completion=e.get("route_completion_mean"),
+    )
 
 
 def table4(blocks: list[BlockMetrics]) -> list[dict[str, str]]:
-    """Rows in the shape of the paper's Table 4, one per condition."""
+    """Rows in the shape of the paper's Table 4, one per condition (agsa/table4.py's numbers)."""
     rows = []
     for cond in sorted({b.condition for b in blocks}):
         bs = [b for b in blocks if b.condition == cond]
         hg = human_gated(cond)
-        inv = [float(b.involvement_steps(hg)) for b in bs]
-        rate = [b.involvement_steps(hg) / b.env_steps for b in bs if b.env_steps]
-        evals = [b.last_evaluation for b in bs if b.last_evaluation]
+        st = t4.summarise([run_row(b, hg) for b in bs])
         rows.append({
             "condition": cond,
             "n": str(len(bs)),
-            "involvement": f"{fmt_ms(mean_std(inv), 0)} ({fmt_ms(mean_std(rate), 3)})",
-            "env_steps": fmt_ms(mean_std([float(b.env_steps) for b in bs]), 0),
-            "total_cost": fmt_ms(mean_std([b.total_cost for b in bs]), 1),
-            "test_return": fmt_ms(mean_std([e["return_mean"] for e in evals])),
-            "test_cost": fmt_ms(mean_std([e["cost_mean"] for e in evals])),
-            "test_success": fmt_ms(mean_std([e["success_rate"] for e in evals])),
+            "involvement": f"{fmt_ms(st['human_involvement_steps'], 0)} ({fmt_ms(st['attention_rate'], 3)})",
+            "env_steps": fmt_ms(st["env_steps"], 0),
+            "total_cost": fmt_ms(st["total_safety_cost"], 1),
+            "test_return": fmt_ms(st["test_return"]),
+            "test_cost": fmt_ms(st["test_cost"]),
+            "test_success": fmt_ms(st["test_success_rate"]),
+            "test_route_completion": fmt_ms(st["test_route_completion"]),
             "gating": "human-gated" if hg else "agent-gated",
         })
     return rows
