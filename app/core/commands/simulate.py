@@ -20,6 +20,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from agsa import table4
 from agsa.conditions import condition_names, get_condition
 from agsa.config import AGSAConfig, EnvConfig, RunConfig
 from agsa.errors import UserError
@@ -206,17 +207,14 @@ def run(args: argparse.Namespace) -> int:
         participant_alone_cache=args.participant_alone_cache,
     )
     m = run_recorded(spec, db, args.protocol)
-    t, te, pa = m["train"], m["test"], m["participant_alone"]
+    te, pa = m["test"], m["participant_alone"]
+    row = table4.run_row_from_metrics(m, get_condition(m["condition"]).human_gated)
     print(
         f"{m['condition']} / {m['participant']} seed {m['seed']}: {m['env_steps']} env steps in {m['wall_seconds']:.0f} s; "
-        f"human steps {t['human_involvement_steps']} (attention {t['human_attention_rate']:.3f}), "
-        f"takeovers {t['takeovers']}, training cost {t['total_safety_cost']:.0f}"
+        f"takeovers {m['train']['takeovers']}"
     )
-    print(
-        f"test ({te['episodes']} episodes): success {te['success_rate']:.2f}, return {te['episodic_return']:.1f}, "
-        f"cost {te['episodic_cost']:.2f}; participant alone: success {pa['success_rate']:.2f}, "
-        f"return {pa['episodic_return']:.1f}"
-    )
+    print(f"Table 4 row ({te['episodes']} test episodes): {table4.run_summary(row)}")
+    print(f"participant alone: success {pa['success_rate']:.2f}, return {pa['episodic_return']:.1f}")
     print(f"results in {args.out}/ (metrics.json, learning_curve.csv, train_log.csv, checkpoint.pt)")
     if "database" in m:
         d = m["database"]
