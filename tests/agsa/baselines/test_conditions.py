@@ -166,3 +166,20 @@ def test_baseline_run_resumes_bit_for_bit(tmp_path, name):
     assert repr(sa.keys()) == repr(sb.keys())
     a_obs = ChainEnv(seed=9).observe(4)
     assert np.array_equal(loop_a.agents.policy.act(a_obs, explore=False), loop_b.agents.policy.act(a_obs, explore=False))
+
+
+def test_one_registry_lists_every_condition():
+    """agsa/conditions.py lists every condition; nothing registers itself on import."""
+    import ast
+    from pathlib import Path
+
+    from agsa.conditions import SELECTIVE_OVERRIDES, condition_names
+
+    assert condition_names() == sorted([
+        "agsa", "agsa-selective", "agsa-no-pref", "agsa-no-eval", "agsa-rpsi-as-rpi", "agsa-fp-gate",
+        "agsa-ensemble-gate", "agsa-lambda-0.01", "agsa-lambda-0.1", "agsa-T-2", "agsa-T-10",
+        "pvp", "rlif", "ensemble-dagger", "failure-prediction", "dagger", "bc"])
+    assert get_condition("agsa-selective").overrides is SELECTIVE_OVERRIDES
+    for path in (Path(__file__).resolve().parents[3] / "agsa" / "baselines").glob("*.py"):
+        imports = [n.module for n in ast.walk(ast.parse(path.read_text())) if isinstance(n, ast.ImportFrom)]
+        assert "agsa.conditions" not in imports, path
