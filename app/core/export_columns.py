@@ -129,6 +129,10 @@ COLUMNS: dict[str, list[ColumnSpec]] = {
         C("end_step", "env_step after the segment's last step (exclusive)."),
         C("evaluation", "Evaluative feedback I(s_t): was the takeover needed?", levels={"1": "yes", "0": "no"}),
         C("evaluation_rt_s", "Response time of the evaluative answer.", "s"),
+        C("evaluation_truth", "Simulated participants only (n/a for people): the ground truth of I(s_t) before "
+          "the profile's errors; never trained on.", levels={"1": "needed", "0": "not needed"}),
+        C("truth_reasons", "Simulated participants only: which rules of the danger judge fired at s_t, "
+          "'+'-joined (in_trouble, leaving_road, collision, wrong_way, stuck; egpo for the EGPO rule)."),
         C("preference", "Preference p_t of this segment over the previous one (n/a for the first).",
           levels={"1.0": "better", "0.5": "about the same", "0.0": "worse"}),
         C("preference_rt_s", "Response time of the preference answer.", "s"),

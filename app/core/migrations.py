@@ -248,7 +248,16 @@ ALTER TABLE steps ADD COLUMN speed   REAL;   -- ego speed after the step (m/s)
 """
 
 
-MIGRATIONS: list[str] = [MIGRATION_1, MIGRATION_2, MIGRATION_3, _add_step_pose()]
+def _add_takeover_truth() -> str:
+    """The ground truth of I(s_t) beside the answer, where the participant is simulated (NULL for people),
+    so the labels' quality of a simulated session is visible in its database and export."""
+    return """
+ALTER TABLE takeovers ADD COLUMN evaluation_truth INTEGER;  -- simulated participants: I(s_t) before errors
+ALTER TABLE takeovers ADD COLUMN truth_reasons    TEXT;     -- which judge rules fired, '+'-joined
+"""
+
+
+MIGRATIONS: list[str] = [MIGRATION_1, MIGRATION_2, MIGRATION_3, _add_step_pose(), _add_takeover_truth()]
 """MIGRATIONS[i] upgrades schema version i to i + 1."""
 
 SCHEMA_VERSION = len(MIGRATIONS)

@@ -138,6 +138,8 @@ class Recorder:
             evaluation_rt_s=ev.evaluation_rt_s,
             preference=ev.preference,
             preference_rt_s=ev.preference_rt_s,
+            evaluation_truth=ev.evaluation_truth,
+            truth_reasons="+".join(ev.truth_reasons) if ev.evaluation_truth is not None else None,
         )
         self._open_takeover = None
 

@@ -540,13 +540,14 @@ class StudyStore:
     def finish_takeover(
         self, takeover_id: int, segment_index: int, start_step: int, end_step: int, evaluation: int | None,
         evaluation_rt_s: float | None, preference: float | None, preference_rt_s: float | None,
+        evaluation_truth: int | None = None, truth_reasons: str | None = None,
     ) -> None:
         self._write(
             "UPDATE takeovers SET segment_index = ?, start_step = ?, end_step = ?, evaluation = ?,"
-            " evaluation_rt_s = ?, preference = ?, preference_rt_s = ?, finished_t_mono = ?, status = 'finished'"
-            " WHERE takeover_id = ?",
+            " evaluation_rt_s = ?, preference = ?, preference_rt_s = ?, finished_t_mono = ?, status = 'finished',"
+            " evaluation_truth = ?, truth_reasons = ? WHERE takeover_id = ?",
             (segment_index, start_step, end_step, evaluation, _opt_float(evaluation_rt_s), _opt_float(preference),
-             _opt_float(preference_rt_s), time.monotonic(), takeover_id),
+             _opt_float(preference_rt_s), time.monotonic(), evaluation_truth, truth_reasons, takeover_id),
         )
 
     def withdraw_takeover(self, takeover_id: int) -> None:

@@ -47,13 +47,19 @@ def test_headless_session_fills_the_database(tmp_path: Path, pilot) -> None:
         blocks = store.blocks(s.session_id)
         assert [(b["kind"], b["status"]) for b in blocks] == [("practice", "completed"), ("condition", "completed"),
                                                               ("condition", "completed")]
+        truths = 0
         for b in blocks[1:]:
             # A takeover running at the budget is cut there: the block ends exactly on it.
             assert b["env_steps_done"] == 60 and len(store.steps(b["block_id"])) == 60
             ck = store.checkpoints(b["block_id"])
             assert ck and all(Path(c["path"]).is_file() and len(c["sha256"]) == 64 for c in ck)
+            # A simulated participant's ground truth is stored beside each answer (exact here: no flips).
+            answered = [t for t in store.takeovers(b["block_id"]) if t["evaluation"] is not None]
+            assert all(t["evaluation_truth"] == t["evaluation"] for t in answered)
+            truths += len(answered)
             (ev,) = store.query("SELECT * FROM evaluations WHERE block_id = ?", (b["block_id"],))
             assert ev["episodes"] == 2
+        assert truths > 0  # the agent-gated block asked, and its truths were stored
         assert {a["instrument_id"] for a in store.answers(s.session_id)} == {"agsa3item", "pilotfeedback"}
         assert any("simulated" in n["text"] for n in store.notes(session_id=s.session_id))
         rows = {r["condition"]: r for r in rd.table4(rd.block_metrics(store))}

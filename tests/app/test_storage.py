@@ -51,7 +51,7 @@ def test_version_1_database_upgrades_in_place(tmp_path: Path, pilot) -> None:
     )
     con.close()
     with StudyStore(path) as store:
-        assert store.schema_version == SCHEMA_VERSION == 4
+        assert store.schema_version == SCHEMA_VERSION == 5
         (old,) = store.steps(1)
         assert (old["controller"], old["reward"], old["t_mono"]) == ("human", 0.5, 6.0)
         assert (old["latency_ms"], old["input_age_ms"], old["speedup"]) == (None, None, None)
