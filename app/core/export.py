@@ -37,6 +37,7 @@ from typing import Any
 
 from agsa.errors import UserError
 from app.core.export_columns import COLUMNS, ColumnSpec
+from app.core.processes import pid_alive
 from app.core.storage import StudyStore, utc_now
 from app.core.version import app_version
 
@@ -174,20 +175,10 @@ _PARTIAL_RE = re.compile(r"^\.(?P<name>.+)\.partial-(?P<pid>\d+)$")
 """Hidden folder of an export being written: ``.<target name>.partial-<pid>``."""
 
 
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
 def partial_owner_alive(path: Path) -> bool:
     """Is the process that writes this partial export folder still running (on this host)?"""
     m = _PARTIAL_RE.match(path.name)
-    return bool(m) and _pid_alive(int(m.group("pid")))
+    return bool(m) and pid_alive(int(m.group("pid")))
 
 
 def clean_stale_partials(store: StudyStore, parent: Path) -> list[Path]:

@@ -20,6 +20,8 @@ import weakref
 from datetime import UTC, datetime
 from typing import Any
 
+from app.core.processes import pid_alive
+
 HEARTBEAT_S = 2.0
 """Seconds between heartbeats of a live owner."""
 LEASE_TTL_S = 20.0
@@ -40,16 +42,6 @@ def forget_owner(owner: str) -> None:
     _LIVE_TOKENS.pop(owner, None)
 
 
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
 def owner_alive(row: dict[str, Any], now: float | None = None) -> bool:
     """Is the lease of this sessions row held by a live process?"""
     owner = row.get("owner")
@@ -64,7 +56,7 @@ def owner_alive(row: dict[str, Any], now: float | None = None) -> bool:
     if pid == os.getpid():
         store = _LIVE_TOKENS.get(owner)
         return store is not None and not getattr(store, "_closed", True)
-    return pid > 0 and _pid_alive(pid)
+    return pid > 0 and pid_alive(pid)
 
 
 def describe(row: dict[str, Any], now: float | None = None) -> str:

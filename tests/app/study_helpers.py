@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import sqlite3
+from pathlib import Path
+
+from app.core.migrations import MIGRATIONS
 from app.core.questionnaires import Answer, Instrument, make_answer
 from app.core.session import SessionState, StudySession
 
@@ -66,3 +70,22 @@ def complete_session(session: StudySession, n_steps: int = 30) -> None:
             session.finish()
         else:  # pragma: no cover - a bug in the state machine
             raise AssertionError(f"stuck in {session.state}")
+
+
+def old_database(path: Path, version: int, controller: str = "agent") -> None:
+    """A study file as an app of schema ``version`` left it: one participant, session, block and step."""
+    con = sqlite3.connect(path)
+    for v in range(version):
+        con.executescript(f"BEGIN;\n{MIGRATIONS[v]}\nPRAGMA user_version = {v + 1};\nCOMMIT;")
+    con.executescript(
+        "INSERT INTO participants VALUES ('P001', 1, 'pilot', '[\"agsa\"]', '2026-01-01T00:00:00.000+00:00', 'active');"
+        "INSERT INTO sessions (session_id, participant_id, session_number, protocol_name, protocol_version,"
+        " protocol_sha256, protocol_text, app_version, started_utc, anchor_mono)"
+        " VALUES (1, 'P001', 1, 'pilot', '1', 'x', '', '0.0.1', '2026-01-01T00:00:00.000+00:00', 5.0);"
+        "INSERT INTO blocks (block_id, session_id, block_index, kind, condition, env_steps_budget, started_utc,"
+        " anchor_utc, anchor_mono) VALUES (1, 1, 1, 'condition', 'agsa', 10, '2026-01-01T00:00:00.000+00:00', 0, 5.0);"
+    )
+    con.execute("INSERT INTO steps (block_id, env_step, episode, t_mono, controller, cost, reward, success, done)"
+                " VALUES (1, 0, 0, 6.0, ?, 0.0, 0.5, 0, 0)", (controller,))
+    con.commit()
+    con.close()

@@ -4,41 +4,22 @@ from __future__ import annotations
 
 import json
 import math
-import sqlite3
 from pathlib import Path
 
 from app.core.export import export, read_tsv
-from app.core.migrations import MIGRATIONS, SCHEMA_VERSION
+from app.core.migrations import SCHEMA_VERSION
 from app.core.recorder import Recorder
 from app.core.session import StudySession
 from app.core.storage import StudyStore
 from app.core.version import app_version
-from tests.app.study_helpers import step_row
+from tests.app.study_helpers import old_database, step_row
 
 POSE = ("pos_x", "pos_y", "heading", "speed")
 
 
-def _old_database(path: Path, version: int) -> None:
-    """A study file as an app of schema ``version`` left it: one participant, session, block and step."""
-    con = sqlite3.connect(path)
-    for v in range(version):
-        con.executescript(f"BEGIN;\n{MIGRATIONS[v]}\nPRAGMA user_version = {v + 1};\nCOMMIT;")
-    con.executescript(
-        "INSERT INTO participants VALUES ('P001', 1, 'pilot', '[\"agsa\"]', '2026-01-01T00:00:00.000+00:00', 'active');"
-        "INSERT INTO sessions (session_id, participant_id, session_number, protocol_name, protocol_version,"
-        " protocol_sha256, protocol_text, app_version, started_utc, anchor_mono)"
-        " VALUES (1, 'P001', 1, 'pilot', '1', 'x', '', '0.0.1', '2026-01-01T00:00:00.000+00:00', 5.0);"
-        "INSERT INTO blocks (block_id, session_id, block_index, kind, condition, env_steps_budget, started_utc,"
-        " anchor_utc, anchor_mono) VALUES (1, 1, 1, 'condition', 'agsa', 10, '2026-01-01T00:00:00.000+00:00', 0, 5.0);"
-        "INSERT INTO steps (block_id, env_step, episode, t_mono, controller, cost, reward, success, done)"
-        " VALUES (1, 0, 0, 6.0, 'agent', 0.0, 0.5, 0, 0);"
-    )
-    con.close()
-
-
 def test_database_without_poses_upgrades_keeps_its_rows_and_exports(tmp_path: Path) -> None:
     path = tmp_path / "old.sqlite"
-    _old_database(path, version=2)
+    old_database(path, version=2)
     with StudyStore(path) as store:
         assert store.schema_version == SCHEMA_VERSION
         (old,) = store.steps(1)

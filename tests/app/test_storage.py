@@ -9,12 +9,12 @@ from pathlib import Path
 import pytest
 
 from agsa.errors import UserError
-from app.core.migrations import MIGRATIONS, SCHEMA_VERSION
+from app.core.migrations import SCHEMA_VERSION
 from app.core.questionnaires import AGSA_3ITEM, NASA_TLX, make_answer
 from app.core.session import StudySession
 from app.core.storage import StudyStore
 from app.core.withdrawal import withdraw
-from tests.app.study_helpers import answers_for, complete_session, step_row
+from tests.app.study_helpers import answers_for, complete_session, old_database, step_row
 
 
 def new_session(store: StudyStore, pilot, pid: str = "P001") -> StudySession:
@@ -37,19 +37,7 @@ def test_schema_version_wal_and_reopen(tmp_path: Path) -> None:
 def test_version_1_database_upgrades_in_place(tmp_path: Path, pilot) -> None:
     """A study file written before the latency columns existed keeps its rows and gains the columns."""
     path = tmp_path / "v1.sqlite"
-    con = sqlite3.connect(path)
-    con.executescript(f"BEGIN;\n{MIGRATIONS[0]}\nPRAGMA user_version = 1;\nCOMMIT;")
-    con.executescript(
-        "INSERT INTO participants VALUES ('P001', 1, 'pilot', '[\"agsa\"]', '2026-01-01T00:00:00.000+00:00', 'active');"
-        "INSERT INTO sessions (session_id, participant_id, session_number, protocol_name, protocol_version,"
-        " protocol_sha256, protocol_text, app_version, started_utc, anchor_mono)"
-        " VALUES (1, 'P001', 1, 'pilot', '1', 'x', '', '0.0.1', '2026-01-01T00:00:00.000+00:00', 5.0);"
-        "INSERT INTO blocks (block_id, session_id, block_index, kind, condition, env_steps_budget, started_utc,"
-        " anchor_utc, anchor_mono) VALUES (1, 1, 1, 'condition', 'agsa', 10, '2026-01-01T00:00:00.000+00:00', 0, 5.0);"
-        "INSERT INTO steps (block_id, env_step, episode, t_mono, controller, cost, reward, success, done)"
-        " VALUES (1, 0, 0, 6.0, 'human', 0.0, 0.5, 0, 0);"
-    )
-    con.close()
+    old_database(path, version=1, controller="human")
     with StudyStore(path) as store:
         assert store.schema_version == SCHEMA_VERSION == 5
         (old,) = store.steps(1)

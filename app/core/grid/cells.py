@@ -23,6 +23,7 @@ from typing import Any
 
 from agsa.errors import UserError
 from app.core import cli_args
+from app.core.processes import pid_alive
 
 MAIN = Path(__file__).resolve().parents[3] / "main.py"
 
@@ -133,7 +134,7 @@ def lock(out: Path) -> Iterator[None]:
     """One benchmark per folder: a second one would run the same unfinished cells twice."""
     path = out / "benchmark.lock"
     pid = path.read_text().strip() if path.exists() else ""
-    if pid.isdigit() and not _alive(int(pid)):
+    if pid.isdigit() and not pid_alive(int(pid)):
         path.unlink(missing_ok=True)  # left behind by a benchmark that was killed
     try:
         fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
@@ -147,16 +148,6 @@ def lock(out: Path) -> Iterator[None]:
         yield
     finally:
         path.unlink(missing_ok=True)
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
 
 
 def load_metrics(cell_dir: Path) -> dict[str, Any] | None:
