@@ -149,16 +149,21 @@ class Sampler:
 
     def _on_flow(self, flow) -> None:
         flow.sig_controller.connect(lambda _c: setattr(self, "_drive_from", time.perf_counter()))
-        save = flow.backend.save_checkpoint
+        from app.core.study_block import StoreHooks
 
-        def timed_save():  # measure only: the same call, timed
+        if getattr(StoreHooks.save_checkpoint, "_soak_timed", False):
+            return
+        save = StoreHooks.save_checkpoint
+
+        def timed_save(hooks):  # measure only: the same call (every block's checkpoints), timed
             t = time.perf_counter()
             try:
-                return save()
+                return save(hooks)
             finally:
                 self.checkpoint_ms.append((time.perf_counter() - t) * 1000.0)
 
-        flow.backend.save_checkpoint = timed_save
+        timed_save._soak_timed = True  # type: ignore[attr-defined]
+        StoreHooks.save_checkpoint = timed_save  # type: ignore[method-assign]
 
     def _controller(self):
         flow = self.window.flow if self.window is not None else None
