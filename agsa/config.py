@@ -135,6 +135,18 @@ class GateConfig:
     """Linear decay length of epsilon in environment steps."""
     q_init_bias: float = 0.0
     """Initial bias of Q_g(s,1) - Q_g(s,0) head; negative starts the gate reluctant to intervene."""
+    bootstrap_heads: int = 0
+    """Option (not in the paper): exploration by the gate's own uncertainty. With K >= 2, Q_g has K heads
+    with randomized priors (nets.BootstrappedQ); each head learns from a random half of every minibatch
+    and the gate acts by Eq. 1 on one head, drawn anew every ``bootstrap_switch_every`` decisions
+    (Thompson sampling). 0 = one Q_g (paper)."""
+    bootstrap_prior_scale: float = 1.0
+    """Weight of each head's fixed random prior network (Osband et al. 2018 use 1-3 at reward scale 1)."""
+    bootstrap_mask_p: float = 0.5
+    """Probability that a head trains on a given minibatch transition (the bootstrap mask)."""
+    bootstrap_switch_every: int = 100
+    """Gate decisions per drawn head: about one training episode of this protocol (~90 control steps),
+    so a head's view of "ask here" is followed long enough to see where it leads."""
     takeover_budget: float = 0.0
     """Option (not in the paper): besides Eq. 1, Q_g(s,1) - Q_g(s,0) must be in the top
     `takeover_budget` fraction of the gate's last `budget_window` decisions; 0 = off (paper)."""
@@ -206,6 +218,17 @@ class AGSAConfig:
     that ends in a takeover is worth -gamma^k, between -0.99 and -0.82 for k = 1..20: a learner that stands
     still and one that drives differ by little. Continuing counts every takeover, so the rate of takeovers
     is what the learner minimises (paper §3.3: "agent control will resume at s_{t+T}")."""
+    stagnation_as_failure: bool = False
+    """Option (not in the paper): how standing still is resolved. When the learner has driven
+    ``stagnation_window_steps`` agent-controlled steps in a row below ``stagnation_speed``, that step
+    counts as a failure (``loop.is_failure``): r_pi = -1 with ``failure_as_takeover`` and a missed
+    takeover for the gate with ``gating.missed_takeover_penalty``; the count then starts again. Without
+    it a learner that stands still gets r_pi = 0 for as long as the gate leaves it alone."""
+    stagnation_window_steps: int = 30
+    """Consecutive slow agent steps that make a stagnation failure (30 = 3 s at MetaDrive's 0.1 s, the
+    danger judge's ``stuck_window_s`` of expert-medium)."""
+    stagnation_speed: float = 1.0
+    """m/s below which an agent step counts as slow (the danger judge's stuck speed)."""
     learner_bc_weight: float = 0.0
     """Option (not in the paper): weight of an extra actor step imitating the participant's actions in D_h
     (TD3 learner, behaviour cloning beside the r_pi objective); 0 = off (paper: no learning from D_h)."""

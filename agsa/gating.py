@@ -38,7 +38,7 @@ import torch.nn.functional as F
 
 from agsa.buffers import GateBatch, RingBuffer
 from agsa.config import AGSAConfig, GateConfig
-from agsa.nets import DiscreteQ, adamw, clone_state, soft_update
+from agsa.nets import BootstrappedQ, DiscreteQ, adamw, clone_state, soft_update
 from agsa.reward_model import RewardModel
 
 BUDGET_MIN_HISTORY = 20
@@ -96,12 +96,24 @@ class GateLearner(Protocol):
     def load_state_dict(self, state: dict[str, Any]) -> None: ...
 
 
+def _expand_like(x: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
+    """(B,) per-transition values broadcast over the heads' axis of a (B, K) tensor (no-op for (B,))."""
+    return x[:, None].expand_as(like) if like.dim() == 2 else x
+
+
 def epsilon_at(cfg: GateConfig, env_step: int) -> float:
     """Linear decay from epsilon_start to epsilon_end over epsilon_decay_steps (0 = paper: none)."""
     if cfg.epsilon_start <= 0.0 and cfg.epsilon_end <= 0.0:
         return 0.0
     frac = min(1.0, env_step / max(1, cfg.epsilon_decay_steps))
     return cfg.epsilon_start + frac * (cfg.epsilon_end - cfg.epsilon_start)
+
+
+def gate_network(obs_dim: int, g: GateConfig) -> torch.nn.Module:
+    """Q_g: one network (paper), or K bootstrapped heads with priors (option ``bootstrap_heads``)."""
+    if g.bootstrap_heads >= 2:
+        return BootstrappedQ(obs_dim, g.hidden, g.bootstrap_heads, g.bootstrap_prior_scale, g.q_init_bias)
+    return DiscreteQ(obs_dim, g.hidden, g.q_init_bias)
 
 
 class ValueGate:
@@ -111,9 +123,12 @@ class ValueGate:
 
     def __init__(self, obs_dim: int, cfg: GateConfig, rng: np.random.Generator) -> None:
         self.cfg = cfg
-        self.q = DiscreteQ(obs_dim, cfg.hidden, cfg.q_init_bias)
+        self.q = gate_network(obs_dim, cfg)
         self.q.eval()
         self.rng = rng
+        self.head = 0
+        """The bootstrapped head Eq. 1 is applied to (option ``bootstrap_heads``)."""
+        self._decisions = 0
         self._recent: deque[float] = deque(maxlen=cfg.budget_window)
         """Recent Q_g(s,1) - Q_g(s,0), for the takeover budget option."""
 
@@ -127,9 +142,19 @@ class ValueGate:
     @torch.no_grad()
     def q_values(self, obs: np.ndarray) -> tuple[float, float]:
         q = self.q(torch.as_tensor(obs, dtype=torch.float32).reshape(1, -1))[0]
+        if q.dim() == 2:  # bootstrapped heads (K, 2): the drawn head decides
+            q = q[self.head]
         return float(q[0]), float(q[1])
 
+    def _draw_head(self) -> None:
+        """Thompson sampling over the heads: a new head every ``bootstrap_switch_every`` decisions."""
+        k = self.cfg.bootstrap_heads
+        if k >= 2 and self._decisions % max(1, self.cfg.bootstrap_switch_every) == 0:
+            self.head = int(self.rng.integers(k))
+        self._decisions += 1
+
     def decide(self, obs: np.ndarray, agent_action: np.ndarray, env_step: int) -> GateDecision:
+        self._draw_head()
         q0, q1 = self.q_values(obs)
         tendency = 1.0 / (1.0 + math.exp(-(q1 - q0)))
         threshold = self.budget_threshold()
@@ -146,12 +171,14 @@ class ValueGate:
         self.q.load_state_dict(weights["q"])
 
     def state_dict(self) -> dict[str, Any]:
-        return {"rng": self.rng.bit_generator.state, "q": clone_state(self.q), "recent": list(self._recent)}
+        return {"rng": self.rng.bit_generator.state, "q": clone_state(self.q), "recent": list(self._recent),
+                "head": self.head, "decisions": self._decisions}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.rng.bit_generator.state = state["rng"]
         self.q.load_state_dict(state["q"])
         self._recent = deque(state.get("recent", []), maxlen=self.cfg.budget_window)
+        self.head, self._decisions = int(state.get("head", 0)), int(state.get("decisions", 0))
 
 
 class ValueGateLearner:
@@ -160,7 +187,7 @@ class ValueGateLearner:
     def __init__(self, obs_dim: int, cfg: AGSAConfig) -> None:
         self.cfg = cfg
         g = cfg.gating
-        self.q = DiscreteQ(obs_dim, g.hidden, g.q_init_bias)
+        self.q = gate_network(obs_dim, g)
         self.q_target = copy.deepcopy(self.q)
         self.optimizer = adamw(self.q, g.lr, g.weight_decay)
 
@@ -193,11 +220,13 @@ class ValueGateLearner:
         r_g = self.gate_rewards(batch, reward_model)
         # Double DQN: the online net picks a', the target net values it. After a takeover
         # a' = 0 is forced (no new takeover right after one ends).
-        a_next = self.q(next_obs).argmax(dim=1)
-        a_next = torch.where(a_g == 1, torch.zeros_like(a_next), a_next)
-        q_next = self.q_target(next_obs).gather(1, a_next[:, None]).squeeze(1)
+        q_online, q_targ = self.q(next_obs), self.q_target(next_obs)  # (B, 2), or (B, K, 2) with heads
+        a_next = q_online.argmax(dim=-1)
+        a_next = torch.where(_expand_like(a_g == 1, a_next), torch.zeros_like(a_next), a_next)
+        q_next = q_targ.gather(-1, a_next.unsqueeze(-1)).squeeze(-1)
         discount = torch.as_tensor(self.cfg.gating.gamma) ** torch.as_tensor(batch.steps)  # SMDP: gamma**k
-        return r_g + discount * (1.0 - torch.as_tensor(batch.dones)) * q_next
+        not_done = 1.0 - torch.as_tensor(batch.dones)
+        return _expand_like(r_g, q_next) + _expand_like(discount * not_done, q_next) * q_next
 
     def update(self, buffers: Any, reward_model: RewardModel, rng: np.random.Generator) -> dict[str, float]:
         d_g: RingBuffer = buffers.d_g
@@ -207,8 +236,15 @@ class ValueGateLearner:
         batch: GateBatch = d_g.sample(rng, g.batch_size)
         a_g = torch.as_tensor(batch.gate_actions)
         target = self.td_target(batch, reward_model)
-        q_taken = self.q(torch.as_tensor(batch.obs)).gather(1, a_g[:, None]).squeeze(1)
-        loss = F.mse_loss(q_taken, target)
+        q_all = self.q(torch.as_tensor(batch.obs))
+        if q_all.dim() == 3:  # bootstrapped heads: each learns from its own random half of the batch
+            idx = a_g[:, None, None].expand(-1, q_all.shape[1], 1)
+            q_taken = q_all.gather(-1, idx).squeeze(-1)
+            mask = torch.as_tensor(rng.random(q_taken.shape) < g.bootstrap_mask_p, dtype=torch.float32)
+            loss = ((q_taken - target) ** 2 * mask).sum() / mask.sum().clamp(min=1.0)
+        else:
+            q_taken = q_all.gather(1, a_g[:, None]).squeeze(1)
+            loss = F.mse_loss(q_taken, target)
         self.optimizer.zero_grad()
         loss.backward()
         self.optimizer.step()

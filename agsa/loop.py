@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import math
 import pickle
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields, replace
 from enum import Enum
 from typing import Any, Protocol
 
@@ -129,7 +129,9 @@ class LoopStats:
     learner_penalised: int = 0
     """D_l transitions written with r_pi = -1 (before a takeover, or a failure with failure_as_takeover)."""
     agent_failures: int = 0
-    """Agent-controlled steps that were failures (``is_failure``)."""
+    """Agent-controlled steps that were failures (``is_failure``, or a stagnation with that option)."""
+    stagnations: int = 0
+    """Stagnation failures (option ``stagnation_as_failure``)."""
     evaluations: int = 0
     evaluations_yes: int = 0
     """I(s_t) answers of 1 (takeover needed)."""
@@ -180,6 +182,8 @@ class InteractionLoop:
         self.previous_intervene = False
         self.needs_reset = True
         self._pending_l: tuple[np.ndarray, np.ndarray, np.ndarray, bool, bool] | None = None
+        self._slow_steps = 0
+        """Consecutive slow agent steps (option ``stagnation_as_failure``)."""
         """(s, a, s', terminated, failed) of the learner's last step, completed at the next decision."""
         self._takeover: _Takeover | None = None
         self._previous_segment: Segment | None = None
@@ -322,6 +326,7 @@ class InteractionLoop:
         # Line 4: Q_g(s_t,1) > Q_g(s_t,0) and not previous_intervene
         if decision.intervene and not self.previous_intervene:
             tk = _Takeover(start_obs=s_t, start_step=self.stats.env_steps, agent_action=a_pi)
+            self._slow_steps = 0  # stagnation counts the learner's own consecutive steps
             if decision.explored and not self.cfg.gating.explored_takeover_penalises_learner:
                 self._flush_learner(r_pi=0.0, done=False)  # a coin flip, not a verdict on the learner
             elif self.cfg.learner_continues_through_takeover and self._pending_l is not None:
@@ -342,7 +347,7 @@ class InteractionLoop:
         # Lines 10-11: complete the learner's previous transition with r_pi = 0, then act.
         self._flush_learner(r_pi=0.0, done=None)
         res = self.env.step(a_pi)
-        failed = is_failure(res)
+        failed = is_failure(res) or self._stagnated(res)
         self.buffers.d_g.append(  # (s_t, 0, s_{t+1}, lambda r_psi(s_t, a_t))
             obs=s_t,
             gate_actions=0,
@@ -361,6 +366,17 @@ class InteractionLoop:
         if res.done:
             self._flush_learner(r_pi=0.0, done=None)
             self._end_episode(events, res, in_takeover=False)
+
+    def _stagnated(self, res: Any) -> bool:
+        """Option ``stagnation_as_failure``: the learner's ``stagnation_window_steps``-th slow step in a row."""
+        if not self.cfg.stagnation_as_failure:
+            return False
+        self._slow_steps = self._slow_steps + 1 if float(res.speed) < self.cfg.stagnation_speed else 0
+        if self._slow_steps >= self.cfg.stagnation_window_steps:
+            self._slow_steps = 0
+            self.stats.stagnations += 1
+            return True
+        return False
 
     def _human_step(self, events: list[Event]) -> None:
         tk = self._takeover
@@ -488,6 +504,7 @@ class InteractionLoop:
         self.episode += 1
         self.previous_intervene = False
         self._pending_l = None
+        self._slow_steps = 0
         self.needs_reset = False
         self._ep = _EpisodeTally()
         events.append(EpisodeStarted(self.episode, self.env.map_seed, self.stats.env_steps))
@@ -570,7 +587,9 @@ class InteractionLoop:
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.stats = state["stats"]
+        # A checkpoint of an older version lacks stats fields added since: they start at their defaults.
+        self.stats = replace(LoopStats(), **{f.name: getattr(state["stats"], f.name)
+                                             for f in fields(LoopStats) if hasattr(state["stats"], f.name)})
         self.episode = int(state["episode"])
         self._segments = int(state["segments"])
         self._previous_segment = state["previous_segment"]

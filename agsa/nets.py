@@ -99,6 +99,36 @@ class DiscreteQ(nn.Module):
         return self.net(obs)
 
 
+class BootstrappedQ(nn.Module):
+    """K heads of Q_g(s, a_g) on one trunk, each plus a fixed random prior: output (batch, K, 2).
+
+    Option (not in the paper) for the gate's exploration by its own uncertainty: bootstrapped DQN
+    (Osband et al. 2016) with randomized prior functions (Osband et al. 2018). The prior is a frozen,
+    randomly initialised copy of the architecture scaled by ``prior_scale``; it keeps the heads apart
+    where there is no data, so they disagree exactly where the gate has not learnt yet (a single
+    network's one -1 generalises to every state; see BENCHMARKS.md "W, no epsilon").
+    """
+
+    def __init__(self, obs_dim: int, hidden: Sequence[int], heads: int, prior_scale: float,
+                 q_init_bias: float = 0.0) -> None:
+        super().__init__()
+        self.heads = int(heads)
+        self.prior_scale = float(prior_scale)
+        self.net = mlp(obs_dim, 2 * self.heads, hidden)
+        self.prior = mlp(obs_dim, 2 * self.heads, hidden)
+        for p in self.prior.parameters():
+            p.requires_grad_(False)
+        if q_init_bias:
+            last = self.net[-1]
+            assert isinstance(last, nn.Linear)
+            with torch.no_grad():
+                last.bias.view(self.heads, 2)[:, 1] += float(q_init_bias)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        out = self.net(obs) + self.prior_scale * self.prior(obs)
+        return out.view(obs.shape[0], self.heads, 2)
+
+
 class RewardNet(nn.Module):
     """r_psi(s, a) = bound * tanh(f(s, a)): bounded so segment sums stay comparable (Eq. 2)."""
 
