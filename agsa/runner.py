@@ -32,6 +32,7 @@ from agsa.checkpoint import load_checkpoint, save_checkpoint
 from agsa.conditions import get_condition
 from agsa.config import AGSAConfig, EnvConfig, RunConfig
 from agsa.diagnostics import WINDOW_FIELDS, RunDiagnostics, plot_diagnostics
+from agsa.errors import UserError
 from agsa.evaluation import EvalSummary, evaluate_participant, evaluate_policy
 from agsa.events import Event, StepRecord
 from agsa.loop import InteractionLoop
@@ -147,6 +148,15 @@ def run_simulation(
     if spec.resume is not None:
         extra = load_checkpoint(spec.resume, trainer, loop)
         curve = list(extra.get("curve", []))
+        if "metrics" in extra and loop.stats.env_steps == 0:
+            # A run's last checkpoint is written where its budget ran out, mid-episode as a rule; the loop
+            # resumes only between episodes, so its state is not in it. Continuing would restart the step
+            # count (and every schedule on it, e.g. the gate's epsilon) with trained networks.
+            raise UserError(
+                f"{spec.resume}: this is the final checkpoint of a finished run, written mid-episode without "
+                "the interaction loop's state; it cannot be continued or extended (start a new run, or resume "
+                "from a checkpoint written during the run)"
+            )
     if on_event is not None:
         loop.sig_event.connect(on_event)
 

@@ -7,7 +7,10 @@ import json
 from pathlib import Path
 from types import SimpleNamespace
 
+import pytest
+
 from agsa.config import RunConfig
+from agsa.errors import UserError
 from agsa.runner import SimulationSpec, run_simulation
 from tests.agsa.helpers import small_config
 from tests.agsa.toy import ChainEnv, ChainParticipant
@@ -110,3 +113,12 @@ def test_every_run_writes_its_dynamics_instruments(tmp_path: Path) -> None:
     assert (tmp_path / "diagnostics.png").stat().st_size > 10_000
     assert m["train"]["truly_needed_rate"] == m["train"]["judged_needed_rate"]
     json.dumps(m)  # metrics stay JSON
+
+
+def test_a_final_checkpoint_written_mid_episode_cannot_be_extended(tmp_path: Path) -> None:
+    # The budget (31) ends 4 steps into the fourth episode: the last checkpoint has no loop state.
+    # Extending from it would restart the step count with trained networks; it must be refused.
+    out = tmp_path / "run"
+    _run(out, 3 * (LENGTH - 1) + 4)
+    with pytest.raises(UserError, match="final checkpoint of a finished run"):
+        _run(tmp_path / "longer", 6 * (LENGTH - 1), resume=out / "checkpoint.pt")
