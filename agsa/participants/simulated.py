@@ -25,8 +25,9 @@ from __future__ import annotations
 
 import tomllib
 from collections import deque
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -72,12 +73,16 @@ class Profile:
     """danger: clearance from the road's edge and other objects the participant insists on (m)."""
     stuck_window_s: float = 3.0
     """danger: how long the car must stand before the participant calls it stuck (s)."""
+    stuck_speed_ms: float = 1.0
+    """danger: mean speed over that window (m/s) below which the car is not progressing. 1 m/s = standing;
+    a higher value also calls a crawling car stuck (the issue's "stuck / not progressing along the route")."""
 
     def __post_init__(self) -> None:
         if self.judgement not in JUDGEMENTS:
             raise ConfigError(f"profile '{self.name}': judgement must be one of {JUDGEMENTS}, got {self.judgement!r}")
-        if self.lookahead_s <= 0 or self.safety_margin_m < 0 or self.stuck_window_s <= 0:
-            raise ConfigError(f"profile '{self.name}': lookahead_s and stuck_window_s must be > 0, safety_margin_m >= 0")
+        if self.lookahead_s <= 0 or self.safety_margin_m < 0 or self.stuck_window_s <= 0 or self.stuck_speed_ms <= 0:
+            raise ConfigError(f"profile '{self.name}': lookahead_s, stuck_window_s and stuck_speed_ms must be > 0, "
+                              "safety_margin_m >= 0")
         for f in ("eval_accuracy", "preference_noise", "monitoring_lapse", "takeover_threshold"):
             v = getattr(self, f)
             if not 0.0 <= v <= 1.0:
@@ -92,7 +97,7 @@ def load_profiles(path: Path = PROFILES_FILE) -> dict[str, Profile]:
     with path.open("rb") as fh:
         raw = tomllib.load(fh)
     names = {f.name for f in fields(Profile)} - {"name"}
-    optional = {"judgement", "lookahead_s", "safety_margin_m", "stuck_window_s"}
+    optional = {"judgement", "lookahead_s", "safety_margin_m", "stuck_window_s", "stuck_speed_ms"}
     profiles = {}
     for name, table in raw.items():
         unknown = set(table) - names
@@ -127,7 +132,8 @@ class SimulatedParticipant:
         self._queue: deque[np.ndarray] = deque()
         self._last_act_step = -10
         self.danger = DangerJudge(
-            lookahead_s=profile.lookahead_s, margin_m=profile.safety_margin_m, stuck_window_s=profile.stuck_window_s
+            lookahead_s=profile.lookahead_s, margin_m=profile.safety_margin_m, stuck_window_s=profile.stuck_window_s,
+            stuck_speed_ms=profile.stuck_speed_ms,
         )
 
     # -- imperfections ------------------------------------------------------------------
@@ -196,6 +202,32 @@ class SimulatedParticipant:
 
 
 def make_participant(spec: str, seed: int = 0) -> SimulatedParticipant:
-    """Build a simulated participant from 'expert-medium' or 'sim:expert-medium'."""
-    name = spec.removeprefix("sim:")
-    return SimulatedParticipant(load_profile(name), seed=seed)
+    """Build a simulated participant from 'expert-medium' or 'sim:expert-medium'.
+
+    A profile's fields can be changed for one run after commas, e.g. 'expert-medium,stuck_speed_ms=3'
+    (values are parsed as the field's type; an unknown field or a bad value raises ConfigError), so a
+    study of one participant setting needs no edited profiles file.
+    """
+    name, *changes = spec.removeprefix("sim:").split(",")
+    profile = load_profile(name)
+    if changes:
+        profile = _profile_with(profile, changes)
+    return SimulatedParticipant(profile, seed=seed)
+
+
+def _profile_with(profile: Profile, changes: list[str]) -> Profile:
+    types = {f.name: f.type for f in fields(Profile)}
+    current = {f.name: getattr(profile, f.name) for f in fields(Profile)}
+    updates: dict[str, Any] = {}
+    for change in changes:
+        key, sep, raw = change.partition("=")
+        key = key.strip()
+        if not sep or key not in types or key in ("name", "description"):
+            raise ConfigError(f"participant setting '{change}': expected FIELD=VALUE with FIELD one of "
+                              f"{', '.join(sorted(set(types) - {'name', 'description'}))}")
+        kind = type(current[key])
+        try:
+            updates[key] = kind(raw.strip()) if kind is not bool else raw.strip().lower() in ("1", "true", "yes")
+        except ValueError as exc:
+            raise ConfigError(f"participant setting '{change}': {exc}") from None
+    return replace(profile, **updates)

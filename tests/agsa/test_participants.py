@@ -103,3 +103,27 @@ def test_same_seed_same_actions(env):
 
     np.testing.assert_array_equal(actions(5), actions(5))
     assert not np.array_equal(actions(5), actions(6))
+
+
+def test_a_profile_setting_can_be_changed_for_one_run():
+    from agsa.config import ConfigError
+    from agsa.participants import make_participant
+
+    p = make_participant("sim:expert-medium,stuck_speed_ms=3,lookahead_s=2")
+    assert (p.profile.stuck_speed_ms, p.danger.stuck_speed_ms, p.profile.lookahead_s) == (3.0, 3.0, 2.0)
+    assert make_participant("expert-medium").danger.stuck_speed_ms == 1.0  # the shipped profile is untouched
+    for bad in ("expert-medium,nope=1", "expert-medium,stuck_speed_ms", "expert-medium,stuck_speed_ms=fast",
+                "expert-medium,stuck_speed_ms=0", "expert-medium,name=x"):
+        with pytest.raises(ConfigError):
+            make_participant(bad)
+
+
+def test_a_crawling_car_is_stuck_only_under_a_not_progressing_threshold():
+    from types import SimpleNamespace
+
+    from agsa.participants.danger import DangerJudge
+
+    crawling = SimpleNamespace(speed_history=[2.0] * 40)  # 2 m/s for 4 s (the judge reads only the history)
+    assert not DangerJudge(stuck_speed_ms=1.0)._stuck(crawling)
+    assert DangerJudge(stuck_speed_ms=3.0)._stuck(crawling)
+    assert not DangerJudge(stuck_speed_ms=3.0)._stuck(SimpleNamespace(speed_history=[2.0] * 20))  # under 3 s
