@@ -43,7 +43,7 @@ class BlockSchedule:
     env_steps: int
     """The block's budget: the loop's ``step_limit``; the block ends in AGENT at it."""
     updates_per_step: float = 1.0
-    """Gradient updates owed per env step (AGSAConfig.updates_per_step)."""
+    """Gradient updates owed per env step (AGSAConfig.schedule.updates_per_step)."""
     train: bool = True
     """False (practice): nothing is trained, published, logged or checkpointed."""
     publish_every: int = RunConfig.publish_every

@@ -34,7 +34,7 @@ TakeoverRule = Callable[[Any, Any], bool]
 
 
 def value_gate(obs_dim: int, act_dim: int, cfg: AGSAConfig, rng: np.random.Generator) -> Gate:
-    return ValueGate(obs_dim, cfg.gating, rng)
+    return ValueGate(obs_dim, cfg.gating, cfg.options, rng)
 
 
 def value_gate_learner(obs_dim: int, act_dim: int, cfg: AGSAConfig) -> GateLearner:
@@ -50,7 +50,7 @@ def default_policy(obs_dim: int, act_dim: int, cfg: AGSAConfig, rng: np.random.G
 
 
 def default_reward_source(cfg: AGSAConfig) -> LearnerRewardSource:
-    return PreferenceModelReward() if cfg.rpsi_as_rpi else ProxyReward()
+    return PreferenceModelReward() if cfg.ablations.rpsi_as_rpi else ProxyReward()
 
 
 @dataclass(frozen=True)
@@ -60,7 +60,7 @@ class Condition:
     name: str
     description: str
     overrides: dict[str, Any] = field(default_factory=dict)
-    """Applied to the run's AGSAConfig (dotted like with_overrides), e.g. {'use_pref_feedback': False}."""
+    """Applied to the run's AGSAConfig (dotted like with_overrides), e.g. {'ablations': {'use_pref_feedback': False}}."""
     human_gated: bool = False
     """True: the participant decides when to take over (PVP, RLIF); no gate is asked."""
     make_gate: GateFactory | None = value_gate
@@ -83,8 +83,8 @@ class Condition:
 
     def asks_evaluation(self, cfg: AGSAConfig) -> bool:
         """Whether the participant is asked I(s_t) after each segment."""
-        return not self.human_gated and cfg.use_eval_feedback
+        return not self.human_gated and cfg.ablations.use_eval_feedback
 
     def asks_preference(self, cfg: AGSAConfig) -> bool:
         """Whether the participant is asked p_t (needed for r_psi in r_g or as r_pi)."""
-        return not self.human_gated and (cfg.use_pref_feedback or cfg.rpsi_as_rpi)
+        return not self.human_gated and (cfg.ablations.use_pref_feedback or cfg.ablations.rpsi_as_rpi)

@@ -23,8 +23,8 @@ What a condition is (``Condition``, AGSA's default factories) is in agsa/conditi
 gates and learners are built by agsa/baselines/factories.py. Neither imports this module, so the
 registry is built when it is imported, with no import cycle and no registration as a side effect.
 
-The baselines that learn from neither I(s_t) nor p_t turn both prompts off (``use_eval_feedback``,
-``use_pref_feedback`` = False), so a participant is not asked questions nobody reads.
+The baselines that learn from neither I(s_t) nor p_t turn both prompts off (``ablations.use_eval_feedback``,
+``ablations.use_pref_feedback`` = False), so a participant is not asked questions nobody reads.
 """
 
 from __future__ import annotations
@@ -37,13 +37,13 @@ from agsa.config import ConfigError
 
 __all__ = ["CONDITIONS", "Condition", "condition_names", "get_condition", "register_condition"]
 
-NO_FEEDBACK = {"use_eval_feedback": False, "use_pref_feedback": False}
+NO_FEEDBACK = {"ablations": {"use_eval_feedback": False, "use_pref_feedback": False}}
 """Conditions that use no evaluative or preference answer do not ask for them."""
 
 SELECTIVE_OVERRIDES: dict[str, Any] = {
-    "failure_as_takeover": True,
-    "learner_continues_through_takeover": True,
-    "gating": {
+    "options": {
+        "failure_as_takeover": True,
+        "learner_continues_through_takeover": True,
         "eval_centred": True,
         "missed_takeover_penalty": 1.0,
         "epsilon_start": 0.3,
@@ -76,17 +76,17 @@ AGSA_CONDITIONS = [
     Condition(
         "agsa-no-pref",
         "AGSA w/o human preference feedback: the lambda r_psi term removed from r_g",
-        overrides={"use_pref_feedback": False},
+        overrides={"ablations": {"use_pref_feedback": False}},
     ),
     Condition(
         "agsa-no-eval",
         "AGSA w/o human evaluative feedback: I(s_t) removed from r_g",
-        overrides={"use_eval_feedback": False},
+        overrides={"ablations": {"use_eval_feedback": False}},
     ),
     Condition(
         "agsa-rpsi-as-rpi",
         "AGSA w/ r_psi as r_pi: the learner is trained on the preference reward model",
-        overrides={"rpsi_as_rpi": True},
+        overrides={"ablations": {"rpsi_as_rpi": True}},
     ),
 ]
 
@@ -167,10 +167,10 @@ BASELINES = [
         make_gate_learner=f.ensemble_gate_learner,
     ),
     # Table 3: the hyperparameter variants of AGSA.
-    Condition("agsa-lambda-0.01", "AGSA w/ lambda = 0.01 (Table 3)", overrides={"pref_reward_ratio": 0.01}),
-    Condition("agsa-lambda-0.1", "AGSA w/ lambda = 0.1 (Table 3)", overrides={"pref_reward_ratio": 0.1}),
-    Condition("agsa-T-2", "AGSA w/ T = 2 (Table 3)", overrides={"takeover_steps": 2}),
-    Condition("agsa-T-10", "AGSA w/ T = 10 (Table 3)", overrides={"takeover_steps": 10}),
+    Condition("agsa-lambda-0.01", "AGSA w/ lambda = 0.01 (Table 3)", overrides={"algorithm": {"pref_reward_ratio": 0.01}}),
+    Condition("agsa-lambda-0.1", "AGSA w/ lambda = 0.1 (Table 3)", overrides={"algorithm": {"pref_reward_ratio": 0.1}}),
+    Condition("agsa-T-2", "AGSA w/ T = 2 (Table 3)", overrides={"algorithm": {"takeover_steps": 2}}),
+    Condition("agsa-T-10", "AGSA w/ T = 10 (Table 3)", overrides={"algorithm": {"takeover_steps": 10}}),
 ]
 
 CONDITIONS: dict[str, Condition] = {c.name: c for c in AGSA_CONDITIONS + BASELINES}

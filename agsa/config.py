@@ -4,6 +4,13 @@ Every other module takes one of these frozen dataclasses; no hyperparameter is
 repeated as a literal elsewhere. The study protocol (app/core/protocol.py) maps
 its TOML fields onto these classes, so a lab changes a default in a protocol
 file, never in code.
+
+AGSAConfig is in named groups: the paper's parameters (``algorithm``: T and lambda;
+the three networks ``learner``, ``gating``, ``reward_model``, whose optimiser and
+network settings are one NetworkConfig each), the ablation switches of Table 2
+(``ablations``), the options not in the paper (``options``, all off by default) and
+the scheduling knobs (``schedule``). Every field's docstring says where the paper has
+it, or that it is not in the paper and why.
 """
 
 from __future__ import annotations
@@ -68,155 +75,256 @@ class EnvConfig:
 
 
 @dataclass(frozen=True)
-class LearnerConfig:
-    """The learning agent pi_l (Table 7 'Common')."""
+class NetworkConfig:
+    """An MLP, its AdamW optimiser and its replay buffer: the settings every network shares.
+
+    Defined once here; each network's group (LearnerConfig, GateConfig, RewardModelConfig) is one of
+    these. The paper gives one set for all of them (Table 7 'Common').
+    """
+
+    hidden: tuple[int, ...] = (256, 256)
+    """Hidden layer widths of the MLP (Table 7 'Common': hidden dims (256, 256))."""
+    lr: float = 3e-4
+    """Adam learning rate (Table 7 'Common': 3e-4)."""
+    weight_decay: float = 1e-3
+    """Weight decay, decoupled as in AdamW (Table 7 'Common': 1e-3; 'AdamW' is our reading, BENCHMARKS.md)."""
+    batch_size: int = 256
+    """Minibatch size (Table 7 'Common': 256)."""
+    buffer_size: int = 200_000
+    """Replay capacity of the network's buffer (not in the paper: Table 7 gives none; larger than any run here)."""
+
+
+@dataclass(frozen=True)
+class TDNetworkConfig(NetworkConfig):
+    """A network trained by temporal differences (the learner's critics, the gate's Q_g): + discount,
+    target networks and a warm-up."""
+
+    gamma: float = 0.99
+    """Discount factor gamma (Table 7 'Common')."""
+    tau: float = 0.005
+    """Polyak factor of the target networks (Table 7 'Common': tau for target network update 0.005)."""
+    learning_starts: int = 256
+    """No update before the buffer holds this many transitions (not in the paper: one batch)."""
+
+
+@dataclass(frozen=True)
+class LearnerConfig(TDNetworkConfig):
+    """The learning agent pi_l (paper §3.3): its network (Table 7 'Common') and its algorithm's own settings."""
 
     algo: Literal["td3", "sac"] = "td3"
     """TD3 is the paper's choice for MetaDrive; SAC for MuJoCo."""
-    batch_size: int = 256
-    """Minibatch size."""
-    lr: float = 3e-4
-    """Adam learning rate for actor and critics."""
-    weight_decay: float = 1e-3
-    """L2 weight decay (AdamW-style decoupled)."""
-    hidden: tuple[int, ...] = (256, 256)
-    """Hidden layer widths of every MLP."""
-    gamma: float = 0.99
-    """Discount factor."""
-    tau: float = 0.005
-    """Polyak factor of the target networks."""
     policy_delay: int = 2
-    """TD3: actor and targets update every policy_delay critic updates."""
+    """TD3: actor and targets update every policy_delay critic updates (TD3's default; not in Table 7)."""
     target_noise: float = 0.2
-    """TD3 target policy smoothing noise std."""
+    """TD3 target policy smoothing noise std (TD3's default; not in Table 7)."""
     noise_clip: float = 0.5
-    """TD3 target noise clip."""
+    """TD3 target noise clip (TD3's default; not in Table 7)."""
     exploration_noise: float = 0.1
-    """TD3 Gaussian exploration noise std while acting."""
-    learning_starts: int = 256
-    """No update before the buffer holds this many transitions."""
-    buffer_size: int = 200_000
-    """Replay capacity."""
+    """TD3 Gaussian exploration noise std while acting (TD3's default; not in Table 7)."""
     sac_alpha: float | None = None
-    """SAC entropy coefficient; None tunes it automatically."""
+    """SAC entropy coefficient; None tunes it automatically (SAC's default; not in Table 7)."""
 
 
 @dataclass(frozen=True)
-class GateConfig:
-    """The gating agent Q_g(s, a_g), a_g in {0, 1} (paper §3.2)."""
-
-    lr: float = 3e-4
-    batch_size: int = 256
-    weight_decay: float = 1e-3
-    hidden: tuple[int, ...] = (256, 256)
-    gamma: float = 0.99
-    tau: float = 0.005
-    """Target network Polyak factor (paper: 0.005)."""
-    learning_starts: int = 256
-    buffer_size: int = 200_000
-    eval_centred: bool = False
-    """Option (not in the paper): map I(s_t) in {0,1} to {-1,+1} so an unneeded takeover is penalised
-    (the same as ``unneeded_cost = 1``)."""
-    unneeded_cost: float = 0.0
-    """Option (not in the paper): r_g of a takeover judged unneeded is -unneeded_cost instead of 0
-    (I(s_t) = 1 still earns +1); 0 = paper. Ignored when ``eval_centred`` is set."""
-    missed_takeover_penalty: float = 0.0
-    """Option (not in the paper): r_g of the gate's a_g = 0 transition whose learner step was a failure
-    (a crash or leaving the road: a needed takeover missed) is lowered by this; 0 = paper (a crash
-    under agent control costs the gate nothing, so a gate whose takeovers cost prefers the crash)."""
-    epsilon_start: float = 0.0
-    """Option (not in the paper): epsilon-greedy exploration of the gate, start value."""
-    epsilon_end: float = 0.0
-    explored_takeover_penalises_learner: bool = False
-    """With epsilon-greedy exploration: does a takeover the gate took at random (not by Eq. 1) give the
-    learner r_pi = -1 and end its trajectory? False: r_pi = 0 and the trajectory is cut, not ended
-    (bootstrapped), because a coin flip says nothing about the learner's action. Irrelevant at epsilon 0."""
-    epsilon_decay_steps: int = 10_000
-    """Linear decay length of epsilon in environment steps."""
-    q_init_bias: float = 0.0
-    """Initial bias of Q_g(s,1) - Q_g(s,0) head; negative starts the gate reluctant to intervene."""
-    takeover_budget: float = 0.0
-    """Option (not in the paper): besides Eq. 1, Q_g(s,1) - Q_g(s,0) must be in the top
-    `takeover_budget` fraction of the gate's last `budget_window` decisions; 0 = off (paper)."""
-    budget_window: int = 1000
-    """Decisions over which the takeover budget's quantile is taken."""
+class GateConfig(TDNetworkConfig):
+    """The gating agent's Q_g(s, a_g), a_g in {0, 1} (paper §3.2; trained by double DQN here, "standard value-based
+    RL methods" in the paper), with Table 7's 'Common' settings. Its options (not in the paper) are in OptionsConfig."""
 
 
 @dataclass(frozen=True)
-class RewardModelConfig:
-    """The preference reward model r_psi(s, a) trained with Bradley-Terry (Eq. 2-3)."""
+class RewardModelConfig(NetworkConfig):
+    """The preference reward model r_psi(s, a) trained with Bradley-Terry (paper §3.2, Eq. 2-3)."""
 
-    lr: float = 3e-4
     batch_size: int = 64
-    weight_decay: float = 1e-3
-    hidden: tuple[int, ...] = (256, 256)
-    output_bound: float = 1.0
-    """r_psi is squashed by tanh into [-bound, bound] so segment sums stay comparable."""
+    """Minibatch of segment pairs (not in the paper: we read Table 7's 'Common' 256 as the RL networks' batch of
+    transitions; D_p holds one pair per takeover, far fewer than D_l or D_g hold transitions)."""
     buffer_size: int = 20_000
+    """Capacity of D_p in segment pairs (not in the paper)."""
+    output_bound: float = 1.0
+    """r_psi is squashed by tanh into [-bound, bound] so segment sums stay comparable (not in the paper,
+    which leaves r_psi unbounded; BENCHMARKS.md, departures)."""
 
 
 @dataclass(frozen=True)
 class BaselineConfig:
     """Settings of the baseline conditions and ablations (paper §4, Appendix C.2, Table 7)."""
 
+    ensemble_threshold: float = 0.01
+    """EnsembleDAgger: the gate hands over when the ensemble's action variance exceeds this (Table 7,
+    'Uncertainty Threshold', MetaDrive: 0.01)."""
     ensemble_size: int = 5
-    """EnsembleDAgger / ThriftyDAgger: number of BC policies in the ensemble."""
+    """EnsembleDAgger / ThriftyDAgger: number of BC policies in the ensemble (not in the paper)."""
     ensemble_warmup_samples: int = 256
     """Ensemble gate: until the members have trained on this many participant steps it hands over at every
-    agent step (ThriftyDAgger starts from BC on offline demonstrations; here the participant provides them)."""
+    agent step (not in the paper: ThriftyDAgger starts from BC on offline demonstrations; here the participant
+    provides them)."""
     fp_threshold: float = 0.5
-    """Failure prediction: the gate asks for a takeover when p(takeover | s, a) exceeds this."""
+    """Failure prediction: the gate asks for a takeover when p(takeover | s, a) exceeds this (not in the paper)."""
     fp_recon_weight: float = 1.0
-    """Failure prediction learner: weight of the next-state reconstruction loss beside imitation."""
+    """Failure prediction learner: weight of the next-state reconstruction loss beside imitation (the paper's
+    Appendix C.2 names the loss, not its weight)."""
     fp_latent_dim: int = 64
-    """Failure prediction learner: width of the latent state the dynamics head reconstructs from."""
+    """Failure prediction learner: width of the latent state the dynamics head reconstructs from (not in the
+    paper)."""
     dagger_switch_prob: float = 0.25
-    """DAgger: probability, at each agent step, of a random switch to a T-step participant segment."""
+    """DAgger: probability, at each agent step, of a random switch to a T-step participant segment (Appendix C.2:
+    "random control switches"; the probability is not in the paper)."""
     pvp_q_bound: float = 1.0
-    """PVP: proxy values, +bound for the participant's action and -bound for the agent's at takeovers."""
+    """PVP: proxy values, +bound for the participant's action and -bound for the agent's at takeovers
+    (the paper's Appendix C.2: "close to +1 on human generated samples and close to -1 on agent generated")."""
     pvp_balanced_sampling: bool = True
-    """PVP: half of each batch from the takeover buffer, half from the agent buffer (pvp_td3.py)."""
+    """PVP: half of each batch from the takeover buffer, half from the agent buffer (PVP's pvp_td3.py; not in
+    the paper)."""
     pvp_stop_td_at_takeover_start: bool = True
-    """PVP: drop the TD term on the transition where a takeover starts (pvp_td3.py default)."""
+    """PVP: drop the TD term on the transition where a takeover starts (PVP's pvp_td3.py default; not in the
+    paper)."""
     rlif_train_on_human: bool = True
-    """RLIF: the off-policy learner also trains on the participant's transitions (reward 0)."""
+    """RLIF: the off-policy learner also trains on the participant's transitions, reward 0 (not in the paper,
+    whose RLIF uses offline reference data, Appendix C.2)."""
+
+
+@dataclass(frozen=True)
+class AlgorithmConfig:
+    """Algorithm 1's own parameters (Table 7 'AGSA'; the paper keeps them the same in every environment)."""
+
+    takeover_steps: int = 4
+    """T: control steps the participant drives per takeover (Table 7 'Human Intervention Steps T': 4; §3.2)."""
+    pref_reward_ratio: float = 0.03
+    """lambda: weight of the preference reward in r_g (Table 7 'Reward Balancing Ratio': 0.03; §3.2, r_g)."""
+
+
+@dataclass(frozen=True)
+class AblationConfig:
+    """The switches of the paper's ablations of AGSA's feedback (Table 2); all on = AGSA."""
+
+    use_eval_feedback: bool = True
+    """False = 'AGSA w/o evaluative feedback': I(s_t) removed from r_g (Table 2)."""
+    use_pref_feedback: bool = True
+    """False = 'AGSA w/o preference feedback': the lambda sum r_psi term removed from r_g (Table 2)."""
+    rpsi_as_rpi: bool = False
+    """True = 'AGSA w/ r_psi as r_pi': the learner trained on r_psi instead of r_pi = -1/0 (Table 2)."""
+
+
+@dataclass(frozen=True)
+class OptionsConfig:
+    """Options not in the paper, each off by default (off = the paper's AGSA). Each was added to make the
+    gate selective or give the learner something to learn from; BENCHMARKS.md measures each
+    ("The gate's incentives", "AGSA learns to drive"), and condition ``agsa-selective`` combines some."""
+
+    # -- the gate's reward r_g
+    eval_centred: bool = False
+    """Not in the paper: map I(s_t) in {0,1} to {-1,+1} so an unneeded takeover is penalised (the same as
+    ``unneeded_cost = 1``). Why: with I in {0, 1} a takeover never costs the gate anything."""
+    unneeded_cost: float = 0.0
+    """Not in the paper: r_g of a takeover judged unneeded is -unneeded_cost instead of 0 (I(s_t) = 1 still
+    earns +1); 0 = paper. Ignored when ``eval_centred`` is set. Why: a milder ``eval_centred``."""
+    missed_takeover_penalty: float = 0.0
+    """Not in the paper: r_g of the gate's a_g = 0 transition whose learner step was a failure (a crash or
+    leaving the road: a needed takeover missed) is lowered by this; 0 = paper. Why: a crash under agent
+    control costs the gate nothing, so a gate whose takeovers cost prefers the crash."""
+    # -- the gate's exploration
+    epsilon_start: float = 0.0
+    """Not in the paper: epsilon-greedy exploration of the gate's action, start value; 0 = paper. Why: a gate
+    that stopped asking never learns where asking pays."""
+    epsilon_end: float = 0.0
+    """Not in the paper: epsilon after ``epsilon_decay_steps`` (the floor it stays at)."""
+    epsilon_decay_steps: int = 10_000
+    """Not in the paper: linear decay length of epsilon in environment steps."""
+    explored_takeover_penalises_learner: bool = False
+    """Not in the paper (with epsilon > 0 only): does a takeover the gate took at random (not by Eq. 1) give
+    the learner r_pi = -1 and end its trajectory? False: r_pi = 0 and the trajectory is cut, not ended
+    (bootstrapped), because a coin flip says nothing about the learner's action. Irrelevant at epsilon 0."""
+    q_init_bias: float = 0.0
+    """Not in the paper: initial bias of the Q_g(s,1) - Q_g(s,0) head; 0 = paper. Why: optimism (positive)
+    keeps an untrained gate asking; negative starts it reluctant to intervene."""
+    # -- the gate's takeover budget
+    takeover_budget: float = 0.0
+    """Not in the paper: besides Eq. 1, Q_g(s,1) - Q_g(s,0) must be in the top ``takeover_budget`` fraction of
+    the gate's last ``budget_window`` decisions; 0 = off (paper). Why: caps the attention rate directly."""
+    budget_window: int = 1000
+    """Not in the paper: decisions over which the takeover budget's quantile is taken."""
+    # -- the learner's reward r_pi and its updates
+    failure_as_takeover: bool = False
+    """Not in the paper: r_pi = -1 on the learner's transition that ends in failure (``is_failure``: a safety
+    cost, or terminated without arriving; a timeout is not a failure), as on one before a takeover; False =
+    paper (0). Why: otherwise a crash is the learner's best outcome."""
+    learner_continues_through_takeover: bool = False
+    """Not in the paper's reading we keep as default: the learner's r_pi = -1 transition before a takeover leads
+    to s_{t+k}, where control returns, and is bootstrapped there (done only if the episode terminated),
+    instead of ending the learner's trajectory at s_t. Why: with the trajectory ended, every stretch that ends
+    in a takeover is worth -gamma^k, between -0.99 and -0.82 for k = 1..20, so a learner that stands still and
+    one that drives differ by little; continuing counts every takeover, so the rate of takeovers is what the
+    learner minimises (paper §3.3: "agent control will resume at s_{t+T}")."""
+    learner_bc_weight: float = 0.0
+    """Not in the paper: weight of an extra actor step imitating the participant's actions in D_h (TD3
+    learner, behaviour cloning beside the r_pi objective); 0 = off (paper: no learning from D_h). Why: the
+    only option measured that moves the learner (BENCHMARKS.md, "Gate/learner options investigated")."""
+
+
+@dataclass(frozen=True)
+class ScheduleConfig:
+    """How a block paces training (agsa/block.py); the headless runner's evaluation, checkpoint and publish
+    cadence is in RunConfig."""
+
+    updates_per_step: float = 1.0
+    """Gradient updates of each network per environment step; fractions carry over (Algorithm 1 line 12
+    trains 'each step'; the number per step is not in the paper)."""
 
 
 @dataclass(frozen=True)
 class AGSAConfig:
-    """Algorithm 1 and its ablation switches (paper §3.5, Table 2, Table 3)."""
+    """Everything a condition's algorithm reads, in named groups (paper §3.5, Algorithm 1).
 
-    takeover_steps: int = 4
-    """T: control steps the participant drives per takeover."""
-    pref_reward_ratio: float = 0.03
-    """lambda: weight of the preference reward in r_g."""
-    use_eval_feedback: bool = True
-    """False = 'AGSA w/o evaluative feedback' (I removed from r_g)."""
-    use_pref_feedback: bool = True
-    """False = 'AGSA w/o preference feedback' (lambda term removed)."""
-    rpsi_as_rpi: bool = False
-    """True = 'AGSA w/ r_psi as r_pi' (learner trained on r_psi instead of -1/0)."""
-    failure_as_takeover: bool = False
-    """Option (not in the paper): r_pi = -1 on the learner's transition that ends an episode in failure
-    (terminated, not success; a timeout is not a failure), as on one before a takeover; False = paper (0)."""
-    learner_continues_through_takeover: bool = False
-    """Option (not in the paper's reading we keep as default): the learner's r_pi = -1 transition before a
-    takeover leads to s_{t+k}, where control returns, and is bootstrapped there (done only if the episode
-    terminated), instead of ending the learner's trajectory at s_t. With the trajectory ended, every stretch
-    that ends in a takeover is worth -gamma^k, between -0.99 and -0.82 for k = 1..20: a learner that stands
-    still and one that drives differ by little. Continuing counts every takeover, so the rate of takeovers
-    is what the learner minimises (paper §3.3: "agent control will resume at s_{t+T}")."""
-    learner_bc_weight: float = 0.0
-    """Option (not in the paper): weight of an extra actor step imitating the participant's actions in D_h
-    (TD3 learner, behaviour cloning beside the r_pi objective); 0 = off (paper: no learning from D_h)."""
-    ensemble_threshold: float = 0.01
-    """EnsembleDAgger action-variance threshold (Table 7, MetaDrive)."""
-    updates_per_step: float = 1.0
-    """Gradient updates of each network per environment step in the headless runner."""
+    The paper's parameters (Table 7): ``algorithm`` (T, lambda) and the three networks, ``learner``,
+    ``gating`` and ``reward_model`` (each a NetworkConfig). The ablation switches of Table 2: ``ablations``.
+    Options not in the paper, all off by default: ``options``. Scheduling: ``schedule``. The baselines'
+    settings: ``baselines``. Override any field by its dotted key (``with_overrides``, ``--set``, a
+    protocol's ``overrides``); the keys of the flat layout before these groups still work (LEGACY_KEYS).
+    """
+
+    algorithm: AlgorithmConfig = field(default_factory=AlgorithmConfig)
+    """T and lambda (Table 7 'AGSA')."""
     learner: LearnerConfig = field(default_factory=LearnerConfig)
+    """pi_l (§3.3; Table 7 'Common')."""
     gating: GateConfig = field(default_factory=GateConfig)
+    """Q_g (§3.2; Table 7 'Common')."""
     reward_model: RewardModelConfig = field(default_factory=RewardModelConfig)
+    """r_psi (§3.2, Eq. 2-3; Table 7 'Common' but for its batch and buffer)."""
+    ablations: AblationConfig = field(default_factory=AblationConfig)
+    """Table 2's switches."""
+    options: OptionsConfig = field(default_factory=OptionsConfig)
+    """Not in the paper; all off by default."""
+    schedule: ScheduleConfig = field(default_factory=ScheduleConfig)
+    """Updates per environment step (their number is not in the paper; Algorithm 1 line 12)."""
     baselines: BaselineConfig = field(default_factory=BaselineConfig)
+    """The baseline conditions' settings (§4, Appendix C.2)."""
+
+
+LEGACY_KEYS: dict[str, str] = {
+    "takeover_steps": "algorithm.takeover_steps",
+    "pref_reward_ratio": "algorithm.pref_reward_ratio",
+    "use_eval_feedback": "ablations.use_eval_feedback",
+    "use_pref_feedback": "ablations.use_pref_feedback",
+    "rpsi_as_rpi": "ablations.rpsi_as_rpi",
+    "failure_as_takeover": "options.failure_as_takeover",
+    "learner_continues_through_takeover": "options.learner_continues_through_takeover",
+    "learner_bc_weight": "options.learner_bc_weight",
+    "ensemble_threshold": "baselines.ensemble_threshold",
+    "updates_per_step": "schedule.updates_per_step",
+    "gating.eval_centred": "options.eval_centred",
+    "gating.unneeded_cost": "options.unneeded_cost",
+    "gating.missed_takeover_penalty": "options.missed_takeover_penalty",
+    "gating.epsilon_start": "options.epsilon_start",
+    "gating.epsilon_end": "options.epsilon_end",
+    "gating.epsilon_decay_steps": "options.epsilon_decay_steps",
+    "gating.explored_takeover_penalises_learner": "options.explored_takeover_penalises_learner",
+    "gating.q_init_bias": "options.q_init_bias",
+    "gating.takeover_budget": "options.takeover_budget",
+    "gating.budget_window": "options.budget_window",
+}
+"""AGSAConfig's dotted keys before its fields were grouped (old key -> new key). ``with_overrides`` accepts
+them on an AGSAConfig, so protocols, ``--set`` commands in BENCHMARKS.md and stored run folders (grid.json)
+written with them keep working; new protocols and docs use the new keys."""
 
 
 @dataclass(frozen=True)
@@ -244,8 +352,11 @@ class RunConfig:
 def with_overrides(cfg: Any, overrides: dict[str, Any], path: str = "") -> Any:
     """Return a copy of a (nested) frozen dataclass with fields replaced from a dict.
 
-    Unknown keys raise ConfigError naming the full dotted path.
+    Unknown keys raise ConfigError naming the full dotted path. On an AGSAConfig, the old flat keys
+    (LEGACY_KEYS) are first renamed to the grouped ones.
     """
+    if not path and isinstance(cfg, AGSAConfig):
+        overrides = renamed_legacy_keys(overrides)
     known = {f.name: f for f in fields(cfg)}
     changes: dict[str, Any] = {}
     for key, value in overrides.items():
@@ -260,3 +371,43 @@ def with_overrides(cfg: Any, overrides: dict[str, Any], path: str = "") -> Any:
         else:
             changes[key] = value
     return replace(cfg, **changes)
+
+
+def renamed_legacy_keys(overrides: dict[str, Any]) -> dict[str, Any]:
+    """A nested AGSAConfig override dict with every old key of LEGACY_KEYS moved to its new place.
+
+    ``{"failure_as_takeover": True, "gating": {"eval_centred": True, "lr": 1e-3}}`` ->
+    ``{"options": {"failure_as_takeover": True, "eval_centred": True}, "gating": {"lr": 1e-3}}``.
+    Setting a field by its old and its new key at once is an error.
+    """
+    flat: dict[str, Any] = {}
+    given_as: dict[str, str] = {}
+    for key, value in _flatten(overrides):
+        new = LEGACY_KEYS.get(key, key)
+        if new in flat:
+            old, current = sorted((key, given_as[new]), key=lambda k: k == new)
+            raise ConfigError(f"'{old}' is the old name of '{current}'; set it once, as '{current}'")
+        flat[new], given_as[new] = value, key
+    nested: dict[str, Any] = {}
+    for key, value in flat.items():
+        node = nested
+        *parents, leaf = key.split(".")
+        for part in parents:
+            node = node.setdefault(part, {})
+            if not isinstance(node, dict):
+                raise ConfigError(f"'{key}': '{part}' is set to a value and has settings below it")
+        if isinstance(node.get(leaf), dict):
+            raise ConfigError(f"'{key}' is set to a value and has settings below it")
+        node[leaf] = value
+    return nested
+
+
+def _flatten(overrides: dict[str, Any], prefix: str = "") -> list[tuple[str, Any]]:
+    """(dotted key, value) of every leaf of a nested override dict (a dict value is a group of settings)."""
+    out: list[tuple[str, Any]] = []
+    for key, value in overrides.items():
+        if isinstance(value, dict) and value:
+            out.extend(_flatten(value, f"{prefix}{key}."))
+        else:
+            out.append((f"{prefix}{key}", value))
+    return out

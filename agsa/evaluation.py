@@ -14,6 +14,7 @@ import numpy as np
 
 from agsa.participants.base import DriveContext, Participant
 from agsa.sim.env import DrivingEnv
+from agsa.table4 import STD_DDOF
 
 Policy = Callable[[np.ndarray], np.ndarray]
 
@@ -30,23 +31,28 @@ class EpisodeStats:
 
 @dataclass(frozen=True)
 class EvalSummary:
-    """Means and stds over test episodes (Table 4, 'Testing')."""
+    """Means and stds over one run's test episodes (Table 4, 'Testing').
+
+    Each ``*_std`` is the **sample std (ddof = 1)** over the episodes, the project's one convention
+    (agsa/table4.py ``STD_DDOF``): the episodes are a sample of the maps one could test on. With a single
+    episode there is no spread and the std is None (null in metrics.json, NULL in the study database).
+    """
 
     episodes: int
     episodic_return: float
-    episodic_return_std: float
+    episodic_return_std: float | None
     episodic_cost: float
-    episodic_cost_std: float
+    episodic_cost_std: float | None
     success_rate: float
-    success_rate_std: float
+    success_rate_std: float | None
     route_completion: float
-    route_completion_std: float
+    route_completion_std: float | None
 
     @staticmethod
     def of(stats: list[EpisodeStats]) -> EvalSummary:
-        def ms(xs: list[float]) -> tuple[float, float]:
+        def ms(xs: list[float]) -> tuple[float, float | None]:
             a = np.asarray(xs, dtype=np.float64)
-            return float(a.mean()), float(a.std())
+            return float(a.mean()), float(a.std(ddof=STD_DDOF)) if a.size > STD_DDOF else None
 
         r, rs = ms([s.episodic_return for s in stats])
         c, cs = ms([s.episodic_cost for s in stats])

@@ -37,7 +37,7 @@ import torch
 import torch.nn.functional as F
 
 from agsa.buffers import GateBatch, RingBuffer
-from agsa.config import AGSAConfig, GateConfig
+from agsa.config import AGSAConfig, GateConfig, OptionsConfig
 from agsa.nets import DiscreteQ, adamw, clone_state, soft_update
 from agsa.reward_model import RewardModel
 
@@ -96,7 +96,7 @@ class GateLearner(Protocol):
     def load_state_dict(self, state: dict[str, Any]) -> None: ...
 
 
-def epsilon_at(cfg: GateConfig, env_step: int) -> float:
+def epsilon_at(cfg: OptionsConfig, env_step: int) -> float:
     """Linear decay from epsilon_start to epsilon_end over epsilon_decay_steps (0 = paper: none)."""
     if cfg.epsilon_start <= 0.0 and cfg.epsilon_end <= 0.0:
         return 0.0
@@ -109,17 +109,17 @@ class ValueGate:
 
     name = "value"
 
-    def __init__(self, obs_dim: int, cfg: GateConfig, rng: np.random.Generator) -> None:
-        self.cfg = cfg
-        self.q = DiscreteQ(obs_dim, cfg.hidden, cfg.q_init_bias)
+    def __init__(self, obs_dim: int, net: GateConfig, options: OptionsConfig, rng: np.random.Generator) -> None:
+        self.options = options
+        self.q = DiscreteQ(obs_dim, net.hidden, options.q_init_bias)
         self.q.eval()
         self.rng = rng
-        self._recent: deque[float] = deque(maxlen=cfg.budget_window)
+        self._recent: deque[float] = deque(maxlen=options.budget_window)
         """Recent Q_g(s,1) - Q_g(s,0), for the takeover budget option."""
 
     def budget_threshold(self) -> float:
         """Advantage a takeover must exceed: 0 (Eq. 1), or the budget's running quantile if higher."""
-        b = self.cfg.takeover_budget
+        b = self.options.takeover_budget
         if b <= 0.0 or len(self._recent) < BUDGET_MIN_HISTORY:
             return 0.0
         return max(0.0, float(np.quantile(np.fromiter(self._recent, float), 1.0 - b)))
@@ -133,9 +133,9 @@ class ValueGate:
         q0, q1 = self.q_values(obs)
         tendency = 1.0 / (1.0 + math.exp(-(q1 - q0)))
         threshold = self.budget_threshold()
-        if self.cfg.takeover_budget > 0.0:
+        if self.options.takeover_budget > 0.0:
             self._recent.append(q1 - q0)
-        eps = epsilon_at(self.cfg, env_step)
+        eps = epsilon_at(self.options, env_step)
         # Draw every step (even at eps = 0) so the RNG stream does not depend on the schedule.
         u, coin = self.rng.random(), self.rng.random()
         if u < eps:
@@ -151,7 +151,7 @@ class ValueGate:
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.rng.bit_generator.state = state["rng"]
         self.q.load_state_dict(state["q"])
-        self._recent = deque(state.get("recent", []), maxlen=self.cfg.budget_window)
+        self._recent = deque(state.get("recent", []), maxlen=self.options.budget_window)
 
 
 class ValueGateLearner:
@@ -160,7 +160,7 @@ class ValueGateLearner:
     def __init__(self, obs_dim: int, cfg: AGSAConfig) -> None:
         self.cfg = cfg
         g = cfg.gating
-        self.q = DiscreteQ(obs_dim, g.hidden, g.q_init_bias)
+        self.q = DiscreteQ(obs_dim, g.hidden, cfg.options.q_init_bias)
         self.q_target = copy.deepcopy(self.q)
         self.optimizer = adamw(self.q, g.lr, g.weight_decay)
 
@@ -169,20 +169,20 @@ class ValueGateLearner:
         cfg = self.cfg
         is_takeover = torch.as_tensor(batch.gate_actions == 1, dtype=torch.float32)
         r = torch.zeros(len(batch.gate_actions))
-        if cfg.use_eval_feedback:
+        if cfg.ablations.use_eval_feedback:
             i_t = torch.as_tensor(batch.eval_feedback)
-            cost = 1.0 if cfg.gating.eval_centred else cfg.gating.unneeded_cost
+            cost = 1.0 if cfg.options.eval_centred else cfg.options.unneeded_cost
             if cost:
                 i_t = i_t - cost * (1.0 - i_t)  # option: an unneeded takeover costs -cost instead of 0
             r = r + is_takeover * i_t
-        if cfg.gating.missed_takeover_penalty:
+        if cfg.options.missed_takeover_penalty:
             # option: the learner failed on a step the gate left to it (a needed takeover missed)
-            r = r - cfg.gating.missed_takeover_penalty * (1.0 - is_takeover) * torch.as_tensor(batch.failures)
-        if cfg.use_pref_feedback:
+            r = r - cfg.options.missed_takeover_penalty * (1.0 - is_takeover) * torch.as_tensor(batch.failures)
+        if cfg.ablations.use_pref_feedback:
             r_psi_sum = reward_model.segment_sum(
                 torch.as_tensor(batch.seg_obs), torch.as_tensor(batch.seg_actions), torch.as_tensor(batch.seg_mask)
             )
-            r = r + cfg.pref_reward_ratio * r_psi_sum
+            r = r + cfg.algorithm.pref_reward_ratio * r_psi_sum
         return r
 
     @torch.no_grad()

@@ -167,7 +167,7 @@ class InteractionLoop:
         cfg = self.condition.config(cfg)  # the condition's switches (idempotent if already applied)
         self.cfg = cfg
         self.participant = participant
-        self.T = cfg.takeover_steps
+        self.T = cfg.algorithm.takeover_steps
         self.ask_eval = self.condition.asks_evaluation(cfg)
         self.ask_pref = self.condition.asks_preference(cfg)
         # An on-screen participant answers after driving; a simulated one judges I(s_t) at s_t,
@@ -322,9 +322,9 @@ class InteractionLoop:
         # Line 4: Q_g(s_t,1) > Q_g(s_t,0) and not previous_intervene
         if decision.intervene and not self.previous_intervene:
             tk = _Takeover(start_obs=s_t, start_step=self.stats.env_steps, agent_action=a_pi)
-            if decision.explored and not self.cfg.gating.explored_takeover_penalises_learner:
+            if decision.explored and not self.cfg.options.explored_takeover_penalises_learner:
                 self._flush_learner(r_pi=0.0, done=False)  # a coin flip, not a verdict on the learner
-            elif self.cfg.learner_continues_through_takeover and self._pending_l is not None:
+            elif self.cfg.options.learner_continues_through_takeover and self._pending_l is not None:
                 tk.learner_pending = self._pending_l[:2]  # written when control returns (s_{t+k})
                 self._pending_l = None
             else:
@@ -351,7 +351,7 @@ class InteractionLoop:
             next_obs=res.obs,
             dones=float(res.terminated),
             steps=1.0,
-            failures=float(failed),  # option gating.missed_takeover_penalty reads it
+            failures=float(failed),  # option options.missed_takeover_penalty reads it
         )
         self._pending_l = (s_t, a_pi, res.obs, bool(res.terminated), failed)
         self.previous_intervene = False
@@ -472,7 +472,7 @@ class InteractionLoop:
         if self._pending_l is None:
             return
         s, a, s_next, terminated, failed = self._pending_l
-        if failed and self.cfg.failure_as_takeover:
+        if failed and self.cfg.options.failure_as_takeover:
             r_pi = -1.0
         self.buffers.d_l.append(
             obs=s, actions=a, rewards=r_pi, next_obs=s_next, dones=float(terminated if done is None else done)

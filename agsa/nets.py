@@ -89,7 +89,7 @@ class DiscreteQ(nn.Module):
         super().__init__()
         self.net = mlp(obs_dim, 2, hidden)
         if q_init_bias:
-            # Start with Q(s,1) - Q(s,0) = q_init_bias on every state (GateConfig.q_init_bias).
+            # Start with Q(s,1) - Q(s,0) = q_init_bias on every state (OptionsConfig.q_init_bias).
             last = self.net[-1]
             assert isinstance(last, nn.Linear)
             with torch.no_grad():

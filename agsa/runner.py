@@ -206,7 +206,7 @@ def run_simulation(
     hooks.on_checkpoint = lambda: save_checkpoint(out / "checkpoint.pt", trainer, loop, {"curve": curve})
     schedule = BlockSchedule(
         env_steps=spec.env_steps,
-        updates_per_step=cfg.updates_per_step,
+        updates_per_step=cfg.schedule.updates_per_step,
         publish_every=run.publish_every,
         log_every=TRAIN_LOG_EVERY,
         checkpoint_every=run.checkpoint_every,
@@ -257,7 +257,7 @@ def run_simulation(
             "train_wall_seconds": round(clock.train, 2),
             "eval_wall_seconds": round(clock.evaluation, 2),
             "env_steps_per_second": s.env_steps / max(1e-9, clock.train),
-            "updates_per_env_step": cfg.updates_per_step,
+            "updates_per_env_step": cfg.schedule.updates_per_step,
         },
         "config": _jsonable(asdict(cfg)),
         "env_config": _jsonable(asdict(spec.env_cfg)),
@@ -338,6 +338,7 @@ def _participant_alone(spec: SimulationSpec, run: RunConfig, score: Callable[[],
         "seed": spec.seed,
         "episodes": run.participant_episodes,
         "env_config": asdict(spec.env_cfg),
+        "std_ddof": table4.STD_DDOF,  # scores cached with the population std before (ddof 0) are rescored
     })))
     path = spec.participant_alone_cache
     if path is not None and path.exists():

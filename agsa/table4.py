@@ -17,8 +17,9 @@ could have drawn, and the spread is read as that of the population: the populati
 understates it, by a factor sqrt(2/3) ~ 0.82 with the paper's 3 seeds. It is also the convention of
 Table 5 (questionnaires) in the report, so one report has one convention. A row of one run has no
 spread: its std is NaN and it is rendered as the mean alone. Every rendering states this in its
-caption (``std_caption``). (The per-run test numbers in metrics.json, e.g. ``episodic_return_std``,
-are spreads over one run's test episodes, agsa/evaluation.py; no table shows them.)
+caption (``std_caption``). The per-run test numbers in metrics.json, e.g. ``episodic_return_std``,
+are spreads over one run's test episodes (agsa/evaluation.py ``EvalSummary``; no table shows them),
+with the same convention.
 """
 
 from __future__ import annotations
@@ -29,7 +30,8 @@ from dataclasses import asdict, dataclass
 from typing import Any, NamedTuple
 
 STD_DDOF = 1
-"""The one std convention of every Table 4 (and Table 5): the sample std. See the module docstring."""
+"""The one std convention of every Table 4 (and Table 5) and of the per-run test stds in metrics.json:
+the sample std. See the module docstring."""
 
 COLUMNS: list[tuple[str, str]] = [
     ("human_involvement_steps", "Human involvement steps"),

@@ -67,7 +67,7 @@ class Trainer:
         self.buffers = Buffers(
             obs_dim,
             act_dim,
-            cfg.takeover_steps,
+            cfg.algorithm.takeover_steps,
             cfg.learner.buffer_size,
             cfg.gating.buffer_size,
             cfg.reward_model.buffer_size,
@@ -84,7 +84,7 @@ class Trainer:
             self.gate_learner.bind_learner(self.learner)  # gates built on the learner (ensemble)
         self.buffer_learner: BufferLearner | None = self.learner if isinstance(self.learner, BufferLearner) else None
         """The baselines' learners sample the buffers themselves (D_h as well: PVP, RLIF, imitation)."""
-        self.train_reward_model = cfg.use_pref_feedback or cfg.rpsi_as_rpi
+        self.train_reward_model = cfg.ablations.use_pref_feedback or cfg.ablations.rpsi_as_rpi
         self.updates = 0
         self._lock = threading.Lock()
 
@@ -130,7 +130,7 @@ class Trainer:
                         rows_l.append(st)
                 elif len(self.buffers.d_l) >= self.cfg.learner.learning_starts:
                     rows_l.append(self._update_learner())
-                if self.cfg.learner_bc_weight > 0.0 and len(self.buffers.d_h) >= self.cfg.learner.batch_size:
+                if self.cfg.options.learner_bc_weight > 0.0 and len(self.buffers.d_h) >= self.cfg.learner.batch_size:
                     rows_l.append(self._bc_update())
                 self.updates += 1
         return TrainStats(n_updates, _mean_stats(rows_l), _mean_stats(rows_g), _mean_stats(rows_r))
@@ -144,10 +144,10 @@ class Trainer:
     def _bc_update(self) -> dict[str, float]:
         """Option (not in the paper): one behaviour-cloning actor step on a D_h minibatch."""
         if not isinstance(self.learner, BehaviourCloningLearner):
-            raise ConfigError(f"learner_bc_weight: learner '{self.cfg.learner.algo}' has no behaviour-cloning step")
+            raise ConfigError(f"options.learner_bc_weight: learner '{self.cfg.learner.algo}' has no behaviour-cloning step")
         batch = self.buffers.d_h.sample(self.rng, self.cfg.learner.batch_size)
         t = torch.as_tensor
-        return self.learner.bc_update(t(batch.obs), t(batch.human_actions), self.cfg.learner_bc_weight)
+        return self.learner.bc_update(t(batch.obs), t(batch.human_actions), self.cfg.options.learner_bc_weight)
 
     # -- checkpoints --------------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:

@@ -81,7 +81,7 @@ def run_once(app, env, mode: str, steps: int, hz: float, seed: int) -> dict:
     spec = BlockSpec("bench", steps, hz, human_gated=True)
     runner = None
     if worker is not None:  # the app's schedule (agsa/block.py: publishing included), updates on the worker
-        runner = BlockRunner(loop, BlockSchedule(env_steps=steps, updates_per_step=cfg.updates_per_step), worker)
+        runner = BlockRunner(loop, BlockSchedule(env_steps=steps, updates_per_step=cfg.schedule.updates_per_step), worker)
     c = DrivingController(loop, env, kb, participant, spec, training=worker, runner=runner)
     screen.attach(c)
     screen.setFocus()

@@ -3,7 +3,7 @@
 The learner is an ensemble of ``ensemble_size`` BC policies imitating the participant (D_h); it
 acts with the members' mean action. The gate hands control to the participant when the members
 disagree: the action variance across members, averaged over action dimensions (ThriftyDAgger's
-``variance``), exceeds ``ensemble_threshold`` (Table 7: 0.01 for MetaDrive). The gate needs no
+``variance``), exceeds ``baselines.ensemble_threshold`` (Table 7: 0.01 for MetaDrive). The gate needs no
 participant decision.
 
 Members differ by initialisation and by drawing their own minibatches (ThriftyDAgger trains each

@@ -39,7 +39,7 @@ def participant_always_drives(participant: Any, ctx: Any) -> bool:
 def ensemble_gate(obs_dim: int, act_dim: int, cfg: AGSAConfig, rng: np.random.Generator) -> Gate:
     b = cfg.baselines
     return EnsembleGate(
-        obs_dim, act_dim, cfg.learner.hidden, b.ensemble_size, cfg.ensemble_threshold, b.ensemble_warmup_samples
+        obs_dim, act_dim, cfg.learner.hidden, b.ensemble_size, b.ensemble_threshold, b.ensemble_warmup_samples
     )
 
 

@@ -73,7 +73,7 @@ class BufferLearner(Protocol):
 
 @runtime_checkable
 class BehaviourCloningLearner(Protocol):
-    """A learner with a behaviour-cloning actor step (option ``learner_bc_weight``; TD3)."""
+    """A learner with a behaviour-cloning actor step (option ``options.learner_bc_weight``; TD3)."""
 
     def bc_update(self, obs: torch.Tensor, target_actions: torch.Tensor, weight: float) -> dict[str, float]: ...
 

@@ -96,7 +96,7 @@ class TD3:
         return {"actor_loss": float(actor_loss.item())}
 
     def bc_update(self, obs: torch.Tensor, target_actions: torch.Tensor, weight: float) -> dict[str, float]:
-        """Option (not in the paper, ``AGSAConfig.learner_bc_weight``): one actor step towards
+        """Option (not in the paper, ``AGSAConfig.options.learner_bc_weight``): one actor step towards
         the participant's actions, weight * MSE(pi(s_h), a_h); the critics are untouched."""
         bc_loss = F.mse_loss(self.actor(obs), target_actions)
         self.actor_optimizer.zero_grad()

@@ -101,7 +101,8 @@ class Condition(_Model):
     learner: Literal["td3", "sac"] | None = None
     """Learner algorithm (paper: TD3 for MetaDrive)."""
     overrides: dict[str, Any] = {}
-    """Any further AGSAConfig fields, nested as in agsa/config.py (e.g. gating.eval_centred = true)."""
+    """Any further AGSAConfig fields, nested as in agsa/config.py (e.g. options.eval_centred = true; the old
+    keys of agsa/config.py's LEGACY_KEYS, e.g. gating.eval_centred, still work)."""
 
     @property
     def method_name(self) -> str:
@@ -125,9 +126,9 @@ class Condition(_Model):
         """AGSAConfig with this condition's settings applied on top of the defaults."""
         ov: dict[str, Any] = {}
         if self.takeover_steps is not None:
-            ov["takeover_steps"] = self.takeover_steps
+            ov.setdefault("algorithm", {})["takeover_steps"] = self.takeover_steps
         if self.pref_reward_ratio is not None:
-            ov["pref_reward_ratio"] = self.pref_reward_ratio
+            ov.setdefault("algorithm", {})["pref_reward_ratio"] = self.pref_reward_ratio
         if self.learner is not None:
             ov["learner"] = {"algo": self.learner}
         cfg = with_overrides(AGSAConfig(), ov)

@@ -131,7 +131,7 @@ def open_block(store: StudyStore, protocol: Protocol, session_id: int, participa
                 raise
             on_bad_checkpoint(plan.checkpoint, exc)
     train = plan.kind == "condition"
-    schedule = BlockSchedule(env_steps=plan.env_steps, updates_per_step=cfg.updates_per_step, train=train,
+    schedule = BlockSchedule(env_steps=plan.env_steps, updates_per_step=cfg.schedule.updates_per_step, train=train,
                              checkpoint_every=checkpoint_every)
     hooks = StoreHooks(store, session_id, participant_id, plan, trainer, loop, checkpoint_dir)
     runner = BlockRunner.inline(loop, trainer, schedule, hooks) if inline else BlockRunner(loop, schedule, None, hooks)

@@ -14,7 +14,7 @@ from tests.agsa.helpers import ChainEnv, ChainParticipant, build, run_steps, sma
 
 def _fresh(algo: str):
     env = ChainEnv(length=12, danger=(5, 6, 7), seed=3)
-    cfg = small_config(learner={"algo": algo, "learning_starts": 16, "batch_size": 16}, gating={"epsilon_start": 0.3, "epsilon_end": 0.05,
+    cfg = small_config(learner={"algo": algo, "learning_starts": 16, "batch_size": 16}, options={"epsilon_start": 0.3, "epsilon_end": 0.05,
                                                        "epsilon_decay_steps": 400})
     return build(env, cfg, seed=7, participant=ChainParticipant(env, seed=7, eval_flip=0.2))
 

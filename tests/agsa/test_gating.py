@@ -9,7 +9,14 @@ import numpy as np
 import torch
 
 from agsa.buffers import gate_buffer
-from agsa.config import AGSAConfig, GateConfig, RewardModelConfig, with_overrides
+from agsa.config import (
+    AblationConfig,
+    AGSAConfig,
+    GateConfig,
+    OptionsConfig,
+    RewardModelConfig,
+    with_overrides,
+)
 from agsa.gating import ValueGate, ValueGateLearner, epsilon_at
 from agsa.reward_model import RewardModel
 from tests.agsa.helpers import ChainEnv, FixedPolicy, build, run_steps, small_config
@@ -44,7 +51,7 @@ def test_td_target_discounts_the_takeover_as_an_option():
     _transition(buf, 1, 0.0, 2, True, rng)  # takeover cut short by the end of the episode
     b = buf.all()
     y = learner.td_target(b, rm)
-    lam, gamma = cfg.pref_reward_ratio, cfg.gating.gamma
+    lam, gamma = cfg.algorithm.pref_reward_ratio, cfg.gating.gamma
     with torch.no_grad():
         r_psi = rm.net(torch.as_tensor(b.seg_obs), torch.as_tensor(b.seg_actions)).squeeze(-1) * torch.as_tensor(b.seg_mask)
         q_next_t = learner.q_target(torch.as_tensor(b.next_obs))
@@ -56,22 +63,22 @@ def test_td_target_discounts_the_takeover_as_an_option():
     # terminated inside the takeover: no bootstrap
     assert math.isclose(y[2], lam * r_psi[2, :2].sum(), rel_tol=1e-5, abs_tol=1e-7)
 
-    ablated = ValueGateLearner(OBS, with_overrides(cfg, {"use_pref_feedback": False, "gating": {"eval_centred": True}}))
+    ablated = ValueGateLearner(OBS, with_overrides(cfg, {"ablations": {"use_pref_feedback": False}, "options": {"eval_centred": True}}))
     r = ablated.gate_rewards(b, rm)
     assert r.tolist() == [1.0, 0.0, -1.0]  # centred I, no lambda term; agent steps carry no I
 
 
 def test_decision_is_eq1_and_tendency_a_sigmoid():
-    gate = ValueGate(OBS, GateConfig(hidden=(8,)), np.random.default_rng(0))
+    gate = ValueGate(OBS, GateConfig(hidden=(8,)), OptionsConfig(), np.random.default_rng(0))
     for seed in range(20):
         obs = np.random.default_rng(seed).normal(size=OBS).astype(np.float32)
         d = gate.decide(obs, np.zeros(ACT), env_step=0)
         assert d.intervene == (d.q1 > d.q0)
         assert math.isclose(d.tendency, 1 / (1 + math.exp(d.q0 - d.q1)))
-    assert epsilon_at(GateConfig(), 10) == 0.0  # the paper's gate does not explore
-    g = GateConfig(epsilon_start=0.5, epsilon_end=0.1, epsilon_decay_steps=100)
+    assert epsilon_at(OptionsConfig(), 10) == 0.0  # the paper's gate does not explore
+    g = OptionsConfig(epsilon_start=0.5, epsilon_end=0.1, epsilon_decay_steps=100)
     assert epsilon_at(g, 0) == 0.5 and math.isclose(epsilon_at(g, 50), 0.3) and math.isclose(epsilon_at(g, 500), 0.1)
-    biased = ValueGate(OBS, GateConfig(hidden=(8,), q_init_bias=-3.0), np.random.default_rng(0))
+    biased = ValueGate(OBS, GateConfig(hidden=(8,)), OptionsConfig(q_init_bias=-3.0), np.random.default_rng(0))
     assert not biased.decide(np.zeros(OBS, np.float32), np.zeros(ACT), 0).intervene
 
 
@@ -82,8 +89,9 @@ def _train_gate_on_chain(eval_centred: bool, steps: int = 1000):
     it sees both outcomes at all -- without it a gate initialised reluctant never asks anyone.
     """
     env = ChainEnv(length=12, danger=(5, 6, 7), seed=0)
-    cfg = small_config(gating={"eval_centred": eval_centred, "lr": 1e-3, "epsilon_start": 0.3, "epsilon_end": 0.0,
-                               "epsilon_decay_steps": steps * 2 // 3, "tau": 0.02},
+    cfg = small_config(gating={"lr": 1e-3, "tau": 0.02},
+                       options={"eval_centred": eval_centred, "epsilon_start": 0.3, "epsilon_end": 0.0,
+                                "epsilon_decay_steps": steps * 2 // 3},
                        learner={"learning_starts": 10**9})
     trainer, loop, participant = build(env, cfg, policy=FixedPolicy(-0.5))
     run_steps(trainer, loop, steps)
@@ -114,15 +122,15 @@ def test_centred_gate_takes_over_there_and_nowhere_else():
 
 
 def test_takeover_budget_option_keeps_only_the_top_advantages():
-    cfg = GateConfig(hidden=(8,), takeover_budget=0.2, budget_window=200)
-    gate = ValueGate(OBS, cfg, np.random.default_rng(0))
+    gate = ValueGate(OBS, GateConfig(hidden=(8,)), OptionsConfig(takeover_budget=0.2, budget_window=200),
+                     np.random.default_rng(0))
     with torch.no_grad():  # every state prefers a takeover under Eq. 1 alone
         gate.q.net[-1].bias[1] += 5.0
     rng = np.random.default_rng(1)
     took = [gate.decide(rng.normal(size=OBS).astype(np.float32), np.zeros(ACT), t).intervene for t in range(400)]
     rate = np.mean(took[100:])
     assert 0.1 < rate < 0.3, f"takeover rate under a 0.2 budget: {rate:.2f}"
-    paper = ValueGate(OBS, GateConfig(hidden=(8,)), np.random.default_rng(0))
+    paper = ValueGate(OBS, GateConfig(hidden=(8,)), OptionsConfig(), np.random.default_rng(0))
     paper.q.load_state_dict(gate.q.state_dict())
     assert all(paper.decide(rng.normal(size=OBS).astype(np.float32), np.zeros(ACT), 0).intervene for _ in range(50))
 
@@ -130,7 +138,8 @@ def test_takeover_budget_option_keeps_only_the_top_advantages():
 def test_unneeded_cost_and_missed_takeover_penalty_enter_r_g():
     """Options: an unneeded takeover costs -c; a learner failure on a step the gate left to it costs -p."""
     rng = np.random.default_rng(0)
-    base = AGSAConfig(gating=GateConfig(hidden=(8,)), reward_model=RewardModelConfig(hidden=(8,)), use_pref_feedback=False)
+    base = AGSAConfig(gating=GateConfig(hidden=(8,)), reward_model=RewardModelConfig(hidden=(8,)),
+                      ablations=AblationConfig(use_pref_feedback=False))
     rm = RewardModel(OBS, ACT, base.reward_model)
     buf = gate_buffer(OBS, ACT, T, 8)
     _transition(buf, 1, 1.0, T, False, rng)  # needed takeover
@@ -140,9 +149,9 @@ def test_unneeded_cost_and_missed_takeover_penalty_enter_r_g():
     b = buf.all()
     paper = ValueGateLearner(OBS, base).gate_rewards(b, rm)
     assert paper.tolist() == [1.0, 0.0, 0.0, 0.0]
-    opt = with_overrides(base, {"gating": {"unneeded_cost": 0.5, "missed_takeover_penalty": 2.0}})
+    opt = with_overrides(base, {"options": {"unneeded_cost": 0.5, "missed_takeover_penalty": 2.0}})
     assert ValueGateLearner(OBS, opt).gate_rewards(b, rm).tolist() == [1.0, -0.5, -2.0, 0.0]
-    centred = with_overrides(base, {"gating": {"eval_centred": True, "unneeded_cost": 0.5}})
+    centred = with_overrides(base, {"options": {"eval_centred": True, "unneeded_cost": 0.5}})
     assert ValueGateLearner(OBS, centred).gate_rewards(b, rm).tolist() == [1.0, -1.0, 0.0, 0.0]
 
 

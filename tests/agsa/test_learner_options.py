@@ -1,7 +1,7 @@
 """Options not in the paper that change what the learner learns from (default off).
 
-- ``failure_as_takeover``: r_pi = -1 on the learner's transition that ends an episode in failure.
-- ``learner_bc_weight``: an extra actor step towards the participant's actions in D_h.
+- ``options.failure_as_takeover``: r_pi = -1 on the learner's transition that ends an episode in failure.
+- ``options.learner_bc_weight``: an extra actor step towards the participant's actions in D_h.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ def _one_episode(cfg, action: float, gate_steps: set[int]):
 
 def test_failure_as_takeover_marks_only_the_failing_transition():
     paper = _one_episode(small_config(), -0.5, set())
-    option = _one_episode(small_config(failure_as_takeover=True), -0.5, set())
+    option = _one_episode(small_config(options={"failure_as_takeover": True}), -0.5, set())
     # 0->1, 1->2, 2->3, then the crash at 3 (3->3, terminated).
     assert paper.rewards.tolist() == [0.0, 0.0, 0.0, 0.0]
     assert option.rewards.tolist() == [0.0, 0.0, 0.0, -1.0]
@@ -35,16 +35,16 @@ def test_failure_as_takeover_marks_only_the_failing_transition():
 
 def test_failure_as_takeover_leaves_success_and_takeovers_alone():
     # A safe learner reaches the end: success is not a failure, r stays 0 on the last step.
-    ok = _one_episode(small_config(failure_as_takeover=True), 0.5, set())
+    ok = _one_episode(small_config(options={"failure_as_takeover": True}), 0.5, set())
     assert ok.rewards.tolist() == [0.0] * 7 and ok.dones[-1] == 1.0
     # A takeover at step 2 still gives -1 exactly once, before the takeover.
-    tk = _one_episode(small_config(failure_as_takeover=True), 0.5, {2})
+    tk = _one_episode(small_config(options={"failure_as_takeover": True}), 0.5, {2})
     assert tk.rewards.tolist().count(-1.0) == 1 and tk.rewards[1] == -1.0
 
 
 def test_bc_weight_moves_the_actor_towards_the_participant_and_nothing_else():
     env = ChainEnv(length=12, danger=(5, 6, 7), seed=3)
-    cfg = small_config(learner_bc_weight=1.0)
+    cfg = small_config(options={"learner_bc_weight": 1.0})
     trainer, loop, _ = build(env, cfg, gate=ScriptedGate(set(range(0, 400, 5))))
     run_steps(trainer, loop, 200, train=False)
     d_h = trainer.buffers.d_h.all()
@@ -68,7 +68,7 @@ def test_bc_weight_moves_the_actor_towards_the_participant_and_nothing_else():
 def test_bc_step_runs_only_when_the_option_is_on():
     for weight, expect in ((0.0, False), (0.5, True)):
         env = ChainEnv(length=12, danger=(5, 6, 7), seed=3)
-        trainer, loop, _ = build(env, small_config(learner_bc_weight=weight), gate=ScriptedGate(set(range(0, 400, 5))))
+        trainer, loop, _ = build(env, small_config(options={"learner_bc_weight": weight}), gate=ScriptedGate(set(range(0, 400, 5))))
         run_steps(trainer, loop, 200, train=False)
         stats = trainer.train(2)
         assert ("bc_loss" in stats.learner) is expect
@@ -85,7 +85,7 @@ class _CoinGate(ScriptedGate):
 def test_an_exploratory_takeover_cuts_the_learner_trajectory_without_a_penalty():
     env = ChainEnv(length=8, danger=(), seed=2)
     for penalise, reward, done in ((False, 0.0, 0.0), (True, -1.0, 1.0)):
-        cfg = small_config(gating={"explored_takeover_penalises_learner": penalise})
+        cfg = small_config(options={"explored_takeover_penalises_learner": penalise})
         trainer, loop, _ = build(env, cfg, policy=FixedPolicy(0.5), gate=_CoinGate({2}))
         while loop.stats.episodes_done < 1:
             loop.advance()
@@ -98,7 +98,7 @@ def test_an_exploratory_takeover_cuts_the_learner_trajectory_without_a_penalty()
 def test_continuing_through_a_takeover_bootstraps_the_penalty_where_control_returns():
     env = ChainEnv(length=10, danger=(), seed=2)
     for option in (False, True):
-        trainer, loop, _ = build(env, small_config(learner_continues_through_takeover=option),
+        trainer, loop, _ = build(env, small_config(options={"learner_continues_through_takeover": option}),
                                  policy=FixedPolicy(0.5), gate=ScriptedGate({2}))
         while loop.stats.episodes_done < 1:
             loop.advance()

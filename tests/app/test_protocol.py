@@ -67,7 +67,7 @@ def test_all_shipped_protocols_load() -> None:
 
 def test_paper_protocol_has_the_papers_settings(paper) -> None:
     cfg = paper.agsa_config("agsa")
-    assert (cfg.takeover_steps, cfg.pref_reward_ratio, cfg.learner.algo) == (4, 0.03, "td3")
+    assert (cfg.algorithm.takeover_steps, cfg.algorithm.pref_reward_ratio, cfg.learner.algo) == (4, 0.03, "td3")
     env = paper.env_config()
     assert (env.train_maps.start_seed, env.train_maps.num_scenarios, env.train_maps.traffic_density) == (100, 50, 0.06)
     assert (env.test_maps.start_seed, env.test_maps.num_scenarios) == (1000, 50)

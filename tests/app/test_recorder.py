@@ -150,7 +150,7 @@ def test_recorder_with_real_metadrive_and_simulated_participant(tmp_path: Path, 
         cfg = cond.config(pilot.agsa_config(plan.condition))
         from agsa.config import with_overrides
 
-        cfg = with_overrides(cfg, {"gating": {"q_init_bias": 2.0}})  # a gate eager to ask, so takeovers occur
+        cfg = with_overrides(cfg, {"options": {"q_init_bias": 2.0}})  # a gate eager to ask, so takeovers occur
         trainer = Trainer(env.obs_dim, env.act_dim, cfg, cond, 0)
         from agsa.loop import InteractionLoop, LoopState
 

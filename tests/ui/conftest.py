@@ -20,7 +20,7 @@ participant_id_pattern = "^P[0-9]{3,6}$"
 name = "agsa"
 label = "AGSA"
 # A gate biased towards intervening, so a short block has several takeovers.
-overrides = { gating = { q_init_bias = 5.0 } }
+overrides = { options = { q_init_bias = 5.0 } }
 
 [[conditions]]
 name = "pvp"

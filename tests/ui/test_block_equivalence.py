@@ -29,7 +29,7 @@ from tests.agsa.toy import ChainEnv
 from tests.ui.conftest import TEST_PROTOCOL
 
 SMALL_AGSA = (
-    'overrides = { gating = { q_init_bias = 0.3, hidden = [32, 32], batch_size = 32, learning_starts = 32 }, '
+    'overrides = { options = { q_init_bias = 0.3 }, gating = { hidden = [32, 32], batch_size = 32, learning_starts = 32 }, '
     'learner = { hidden = [32, 32], batch_size = 32, learning_starts = 32 }, '
     'reward_model = { hidden = [32, 32], batch_size = 16 } }'
 )
@@ -85,7 +85,7 @@ class ScriptedDevice:
 def _block(tmp: Path, participant: Any) -> tuple[StudyStore, StudyBlock]:
     tmp.mkdir(parents=True)
     proto_file = tmp / "equiv.toml"
-    proto_file.write_text(TEST_PROTOCOL.replace("overrides = { gating = { q_init_bias = 5.0 } }", SMALL_AGSA))
+    proto_file.write_text(TEST_PROTOCOL.replace("overrides = { options = { q_init_bias = 5.0 } }", SMALL_AGSA))
     protocol = load_protocol(proto_file)
     store = StudyStore(tmp / "study.sqlite")
     session = StudySession.new(store, protocol, "P001", "0.1.0")

@@ -72,7 +72,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--checkpoint-every", type=cli_args.steps_or_zero, default=None,
                    help="env steps between cell checkpoints; an interrupted cell then resumes from its checkpoint.pt")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="AGSAConfig override passed to every cell's simulate, e.g. updates_per_step=0.5 (repeatable)")
+                   help="AGSAConfig override passed to every cell's simulate, e.g. schedule.updates_per_step=0.5 (repeatable)")
     p.add_argument("--jobs", type=cli_args.int_in(1, 256), default=None, help="parallel runs (default: the cores available)")
     p.add_argument("--out", required=True, type=Path, help="output folder (resumable)")
     p.add_argument("--dry-run", action="store_true", help="list the cells and their state, run nothing")

@@ -51,7 +51,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "shares one per participant and seed across conditions",
     )
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="override an AGSAConfig field, e.g. gating.eval_centred=true (repeatable)")
+                   help="override an AGSAConfig field, e.g. options.eval_centred=true (repeatable; the old keys of agsa/config.py LEGACY_KEYS work too)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--db", type=Path, default=None,
                    help="study database to record the run in (default OUT/study.sqlite; 'none' to skip)")
@@ -76,7 +76,7 @@ def resolve_configs(protocol_path: Path | None, condition: str) -> tuple[str, AG
 
 
 def parse_sets(items: list[str]) -> dict[str, Any]:
-    """['gating.eval_centred=true', 'pref_reward_ratio=0.1'] -> nested override dict."""
+    """['options.eval_centred=true', 'algorithm.pref_reward_ratio=0.1'] -> nested override dict."""
     import tomllib
 
     out: dict[str, Any] = {}
