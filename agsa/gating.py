@@ -37,7 +37,7 @@ import torch
 import torch.nn.functional as F
 
 from agsa.buffers import GateBatch, RingBuffer
-from agsa.config import AGSAConfig, GateConfig
+from agsa.config import AGSAConfig, GateConfig, OptionsConfig
 from agsa.nets import BootstrappedQ, DiscreteQ, adamw, clone_state, soft_update
 from agsa.reward_model import RewardModel
 
@@ -101,7 +101,15 @@ def _expand_like(x: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
     return x[:, None].expand_as(like) if like.dim() == 2 else x
 
 
-def epsilon_at(cfg: GateConfig, env_step: int) -> float:
+def gate_network(obs_dim: int, net: GateConfig, options: OptionsConfig) -> torch.nn.Module:
+    """Q_g: one network (paper), or K bootstrapped heads with priors (option ``bootstrap_heads``)."""
+    if options.bootstrap_heads >= 2:
+        return BootstrappedQ(obs_dim, net.hidden, options.bootstrap_heads, options.bootstrap_prior_scale,
+                             options.q_init_bias)
+    return DiscreteQ(obs_dim, net.hidden, options.q_init_bias)
+
+
+def epsilon_at(cfg: OptionsConfig, env_step: int) -> float:
     """Linear decay from epsilon_start to epsilon_end over epsilon_decay_steps (0 = paper: none)."""
     if cfg.epsilon_start <= 0.0 and cfg.epsilon_end <= 0.0:
         return 0.0
@@ -109,32 +117,25 @@ def epsilon_at(cfg: GateConfig, env_step: int) -> float:
     return cfg.epsilon_start + frac * (cfg.epsilon_end - cfg.epsilon_start)
 
 
-def gate_network(obs_dim: int, g: GateConfig) -> torch.nn.Module:
-    """Q_g: one network (paper), or K bootstrapped heads with priors (option ``bootstrap_heads``)."""
-    if g.bootstrap_heads >= 2:
-        return BootstrappedQ(obs_dim, g.hidden, g.bootstrap_heads, g.bootstrap_prior_scale, g.q_init_bias)
-    return DiscreteQ(obs_dim, g.hidden, g.q_init_bias)
-
-
 class ValueGate:
     """AGSA's gate, acting side: Eq. 1 on a local copy of Q_g (+ optional epsilon-greedy)."""
 
     name = "value"
 
-    def __init__(self, obs_dim: int, cfg: GateConfig, rng: np.random.Generator) -> None:
-        self.cfg = cfg
-        self.q = gate_network(obs_dim, cfg)
+    def __init__(self, obs_dim: int, net: GateConfig, options: OptionsConfig, rng: np.random.Generator) -> None:
+        self.options = options
+        self.q = gate_network(obs_dim, net, options)
         self.q.eval()
         self.rng = rng
         self.head = 0
         """The bootstrapped head Eq. 1 is applied to (option ``bootstrap_heads``)."""
         self._decisions = 0
-        self._recent: deque[float] = deque(maxlen=cfg.budget_window)
+        self._recent: deque[float] = deque(maxlen=options.budget_window)
         """Recent Q_g(s,1) - Q_g(s,0), for the takeover budget option."""
 
     def budget_threshold(self) -> float:
         """Advantage a takeover must exceed: 0 (Eq. 1), or the budget's running quantile if higher."""
-        b = self.cfg.takeover_budget
+        b = self.options.takeover_budget
         if b <= 0.0 or len(self._recent) < BUDGET_MIN_HISTORY:
             return 0.0
         return max(0.0, float(np.quantile(np.fromiter(self._recent, float), 1.0 - b)))
@@ -148,8 +149,8 @@ class ValueGate:
 
     def _draw_head(self) -> None:
         """Thompson sampling over the heads: a new head every ``bootstrap_switch_every`` decisions."""
-        k = self.cfg.bootstrap_heads
-        if k >= 2 and self._decisions % max(1, self.cfg.bootstrap_switch_every) == 0:
+        k = self.options.bootstrap_heads
+        if k >= 2 and self._decisions % max(1, self.options.bootstrap_switch_every) == 0:
             self.head = int(self.rng.integers(k))
         self._decisions += 1
 
@@ -158,9 +159,9 @@ class ValueGate:
         q0, q1 = self.q_values(obs)
         tendency = 1.0 / (1.0 + math.exp(-(q1 - q0)))
         threshold = self.budget_threshold()
-        if self.cfg.takeover_budget > 0.0:
+        if self.options.takeover_budget > 0.0:
             self._recent.append(q1 - q0)
-        eps = epsilon_at(self.cfg, env_step)
+        eps = epsilon_at(self.options, env_step)
         # Draw every step (even at eps = 0) so the RNG stream does not depend on the schedule.
         u, coin = self.rng.random(), self.rng.random()
         if u < eps:
@@ -177,7 +178,7 @@ class ValueGate:
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.rng.bit_generator.state = state["rng"]
         self.q.load_state_dict(state["q"])
-        self._recent = deque(state.get("recent", []), maxlen=self.cfg.budget_window)
+        self._recent = deque(state.get("recent", []), maxlen=self.options.budget_window)
         self.head, self._decisions = int(state.get("head", 0)), int(state.get("decisions", 0))
 
 
@@ -187,7 +188,7 @@ class ValueGateLearner:
     def __init__(self, obs_dim: int, cfg: AGSAConfig) -> None:
         self.cfg = cfg
         g = cfg.gating
-        self.q = gate_network(obs_dim, g)
+        self.q = gate_network(obs_dim, g, cfg.options)
         self.q_target = copy.deepcopy(self.q)
         self.optimizer = adamw(self.q, g.lr, g.weight_decay)
 
@@ -196,20 +197,20 @@ class ValueGateLearner:
         cfg = self.cfg
         is_takeover = torch.as_tensor(batch.gate_actions == 1, dtype=torch.float32)
         r = torch.zeros(len(batch.gate_actions))
-        if cfg.use_eval_feedback:
+        if cfg.ablations.use_eval_feedback:
             i_t = torch.as_tensor(batch.eval_feedback)
-            cost = 1.0 if cfg.gating.eval_centred else cfg.gating.unneeded_cost
+            cost = 1.0 if cfg.options.eval_centred else cfg.options.unneeded_cost
             if cost:
                 i_t = i_t - cost * (1.0 - i_t)  # option: an unneeded takeover costs -cost instead of 0
             r = r + is_takeover * i_t
-        if cfg.gating.missed_takeover_penalty:
+        if cfg.options.missed_takeover_penalty:
             # option: the learner failed on a step the gate left to it (a needed takeover missed)
-            r = r - cfg.gating.missed_takeover_penalty * (1.0 - is_takeover) * torch.as_tensor(batch.failures)
-        if cfg.use_pref_feedback:
+            r = r - cfg.options.missed_takeover_penalty * (1.0 - is_takeover) * torch.as_tensor(batch.failures)
+        if cfg.ablations.use_pref_feedback:
             r_psi_sum = reward_model.segment_sum(
                 torch.as_tensor(batch.seg_obs), torch.as_tensor(batch.seg_actions), torch.as_tensor(batch.seg_mask)
             )
-            r = r + cfg.pref_reward_ratio * r_psi_sum
+            r = r + cfg.algorithm.pref_reward_ratio * r_psi_sum
         return r
 
     @torch.no_grad()
@@ -240,7 +241,7 @@ class ValueGateLearner:
         if q_all.dim() == 3:  # bootstrapped heads: each learns from its own random half of the batch
             idx = a_g[:, None, None].expand(-1, q_all.shape[1], 1)
             q_taken = q_all.gather(-1, idx).squeeze(-1)
-            mask = torch.as_tensor(rng.random(q_taken.shape) < g.bootstrap_mask_p, dtype=torch.float32)
+            mask = torch.as_tensor(rng.random(q_taken.shape) < self.cfg.options.bootstrap_mask_p, dtype=torch.float32)
             loss = ((q_taken - target) ** 2 * mask).sum() / mask.sum().clamp(min=1.0)
         else:
             q_taken = q_all.gather(1, a_g[:, None]).squeeze(1)

@@ -169,7 +169,7 @@ class InteractionLoop:
         cfg = self.condition.config(cfg)  # the condition's switches (idempotent if already applied)
         self.cfg = cfg
         self.participant = participant
-        self.T = cfg.takeover_steps
+        self.T = cfg.algorithm.takeover_steps
         self.ask_eval = self.condition.asks_evaluation(cfg)
         self.ask_pref = self.condition.asks_preference(cfg)
         # An on-screen participant answers after driving; a simulated one judges I(s_t) at s_t,
@@ -327,9 +327,9 @@ class InteractionLoop:
         if decision.intervene and not self.previous_intervene:
             tk = _Takeover(start_obs=s_t, start_step=self.stats.env_steps, agent_action=a_pi)
             self._slow_steps = 0  # stagnation counts the learner's own consecutive steps
-            if decision.explored and not self.cfg.gating.explored_takeover_penalises_learner:
+            if decision.explored and not self.cfg.options.explored_takeover_penalises_learner:
                 self._flush_learner(r_pi=0.0, done=False)  # a coin flip, not a verdict on the learner
-            elif self.cfg.learner_continues_through_takeover and self._pending_l is not None:
+            elif self.cfg.options.learner_continues_through_takeover and self._pending_l is not None:
                 tk.learner_pending = self._pending_l[:2]  # written when control returns (s_{t+k})
                 self._pending_l = None
             else:
@@ -356,7 +356,7 @@ class InteractionLoop:
             next_obs=res.obs,
             dones=float(res.terminated),
             steps=1.0,
-            failures=float(failed),  # option gating.missed_takeover_penalty reads it
+            failures=float(failed),  # option options.missed_takeover_penalty reads it
         )
         self._pending_l = (s_t, a_pi, res.obs, bool(res.terminated), failed)
         self.previous_intervene = False
@@ -369,10 +369,10 @@ class InteractionLoop:
 
     def _stagnated(self, res: Any) -> bool:
         """Option ``stagnation_as_failure``: the learner's ``stagnation_window_steps``-th slow step in a row."""
-        if not self.cfg.stagnation_as_failure:
+        if not self.cfg.options.stagnation_as_failure:
             return False
-        self._slow_steps = self._slow_steps + 1 if float(res.speed) < self.cfg.stagnation_speed else 0
-        if self._slow_steps >= self.cfg.stagnation_window_steps:
+        self._slow_steps = self._slow_steps + 1 if float(res.speed) < self.cfg.options.stagnation_speed else 0
+        if self._slow_steps >= self.cfg.options.stagnation_window_steps:
             self._slow_steps = 0
             self.stats.stagnations += 1
             return True
@@ -488,7 +488,7 @@ class InteractionLoop:
         if self._pending_l is None:
             return
         s, a, s_next, terminated, failed = self._pending_l
-        if failed and self.cfg.failure_as_takeover:
+        if failed and self.cfg.options.failure_as_takeover:
             r_pi = -1.0
         self.buffers.d_l.append(
             obs=s, actions=a, rewards=r_pi, next_obs=s_next, dones=float(terminated if done is None else done)

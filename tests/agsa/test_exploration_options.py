@@ -1,7 +1,7 @@
 """Options not in the paper for the gate's exploration and for a learner that stands still (default off).
 
-- ``gating.bootstrap_heads``: Q_g as K bootstrapped heads with random priors, Thompson sampling.
-- ``stagnation_as_failure``: the learner's 30th slow step in a row counts as a failure.
+- ``options.bootstrap_heads``: Q_g as K bootstrapped heads with random priors, Thompson sampling.
+- ``options.stagnation_as_failure``: the learner's 30th slow step in a row counts as a failure.
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from agsa.buffers import gate_buffer
-from agsa.config import AGSAConfig, EnvConfig, GateConfig, RewardModelConfig, with_overrides
+from agsa.config import AGSAConfig, EnvConfig, GateConfig, OptionsConfig, RewardModelConfig, with_overrides
 from agsa.gating import ValueGate, ValueGateLearner
 from agsa.participants import make_participant
 from agsa.reward_model import RewardModel
@@ -21,10 +21,11 @@ from tests.agsa.helpers import build, small_config
 OBS, ACT, T = 5, 2, 4
 
 
-def _boot_cfg(**gate: object) -> AGSAConfig:
-    g = {"hidden": (32, 32), "batch_size": 64, "learning_starts": 1, "bootstrap_heads": 5, **gate}
-    return with_overrides(AGSAConfig(reward_model=RewardModelConfig(hidden=(8,)), use_pref_feedback=False),
-                          {"gating": g})
+def _boot_cfg(**options: object) -> AGSAConfig:
+    net = {"hidden": (32, 32), "batch_size": 64, "learning_starts": 1}
+    return with_overrides(AGSAConfig(reward_model=RewardModelConfig(hidden=(8,))),
+                          {"gating": net, "ablations": {"use_pref_feedback": False},
+                           "options": {"bootstrap_heads": 5, **options}})
 
 
 def _fill(buf, rng, n: int) -> np.ndarray:
@@ -46,7 +47,7 @@ def _gaps(learner: ValueGateLearner, obs: np.ndarray) -> torch.Tensor:
 def test_bootstrapped_heads_learn_where_there_is_data_and_disagree_where_there_is_none():
     torch.manual_seed(0)
     rng = np.random.default_rng(0)
-    cfg = with_overrides(_boot_cfg(), {"gating": {"eval_centred": True}})
+    cfg = _boot_cfg(eval_centred=True)
     learner = ValueGateLearner(OBS, cfg)
     rm = RewardModel(OBS, ACT, cfg.reward_model)
     buf = gate_buffer(OBS, ACT, T, 512)
@@ -69,8 +70,8 @@ def test_bootstrapped_heads_learn_where_there_is_data_and_disagree_where_there_i
 
 
 def test_the_gate_keeps_a_drawn_head_for_switch_every_decisions():
-    cfg = _boot_cfg(bootstrap_switch_every=10).gating
-    gate = ValueGate(OBS, cfg, np.random.default_rng(3))
+    cfg = _boot_cfg(bootstrap_switch_every=10)
+    gate = ValueGate(OBS, cfg.gating, cfg.options, np.random.default_rng(3))
     obs = np.zeros(OBS, np.float32)
     heads = []
     for t in range(60):
@@ -86,7 +87,7 @@ def test_the_gate_keeps_a_drawn_head_for_switch_every_decisions():
     if gate._decisions % 10 != 1:  # not a fresh draw on this call
         assert d.intervene == bool(q[1] - q[0] > 0)
     # Paper's gate: one network, (B, 2) output; no head is drawn.
-    paper = ValueGate(OBS, GateConfig(hidden=(8,)), np.random.default_rng(3))
+    paper = ValueGate(OBS, GateConfig(hidden=(8,)), OptionsConfig(), np.random.default_rng(3))
     assert paper.q(torch.zeros(1, OBS)).shape == (1, 2)
 
 
