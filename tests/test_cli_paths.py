@@ -76,9 +76,14 @@ def test_simulate_same_run_resumed_continues_in_its_folder(tmp_path: Path) -> No
     again = subprocess.run([sys.executable, "main.py", *SIM[:4], "40", *SIM[5:], "--out", str(out),
                             "--resume", str(out / "checkpoint.pt")], cwd=ROOT, env=env, capture_output=True, text=True,
                            timeout=400)
-    assert again.returncode == 0, again.stderr[-2000:]
+    # The folder is recognised as the same run (condition, participant, seed, protocol) ...
     assert "continuing the run" in again.stdout and "seed 0" in again.stdout
-    assert json.loads((out / "metrics.json").read_text())["env_steps"] == 40
+    # ... but its last checkpoint was written where the 20-step budget ran out, mid-episode, without the
+    # loop's state: extending it would restart the step count with trained networks, so it is refused in
+    # one line and the finished run's results stay as they were.
+    assert again.returncode != 0 and "final checkpoint of a finished run" in again.stderr, again.stderr[-2000:]
+    assert "Traceback" not in again.stderr
+    assert json.loads((out / "metrics.json").read_text())["env_steps"] == 20
 
 
 @pytest.mark.parametrize("cmd", ["export", "report"])
