@@ -5,13 +5,27 @@ produces bit-for-bit the same actions, takeovers and weights as the uninterrupte
 (tests/agsa/test_checkpoint.py). The loop is checkpointed between episodes, where the
 simulator's own state is just "which map comes next".
 
-The file is written to a temporary name and renamed, so a crash while saving never
-leaves a truncated checkpoint behind.
+A checkpoint is taken in two parts (issue 12: a save on the app's interface thread froze the
+screen for seconds). ``snapshot`` copies the state in memory on the caller's thread, at the
+episode boundary: the trainer's tensors under its lock (``Trainer.state_dict``), the loop's
+here, so neither the training thread nor the next control steps can change what is written.
+``write_checkpoint`` then serialises it, to a temporary name that is fsynced and renamed, so a
+crash while saving never leaves a truncated file under the real name. ``CheckpointWriter``
+runs the writes on the caller's thread (headless) or one background thread (the app) and hands
+the results back on the caller's thread, in order; ``save_checkpoint`` is both parts at once.
 """
 
 from __future__ import annotations
 
+import copy
+import hashlib
 import os
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -24,23 +38,44 @@ from agsa.trainer import Trainer
 FORMAT_VERSION = 1
 
 
+def snapshot(trainer: Trainer, loop: InteractionLoop | None = None,
+             extra: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The checkpoint's content as an in-memory copy that shares nothing mutable with the run."""
+    return {
+        "format_version": FORMAT_VERSION,
+        "condition": trainer.condition.name,
+        "trainer": trainer.state_dict(),
+        # The loop is the caller's (the interface thread in the app): its stats, acting weights and
+        # RNG states change with the next step, so they are copied now, not when the file is written.
+        "loop": copy.deepcopy(loop.state_dict()) if loop is not None else None,
+        "extra": copy.deepcopy(extra or {}),
+    }
+
+
+def write_checkpoint(path: str | Path, payload: dict[str, Any]) -> Path:
+    """Write a ``snapshot`` to ``path`` (temporary name, fsync, rename); returns the path."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    try:
+        with open(tmp, "wb") as f:
+            torch.save(payload, f)
+            f.flush()
+            # The database row that names this file is committed with synchronous=FULL right after;
+            # the file must be on disk before that, or a power cut leaves a row naming a torn file.
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return path
+
+
 def save_checkpoint(
     path: str | Path, trainer: Trainer, loop: InteractionLoop | None = None, extra: dict[str, Any] | None = None
 ) -> Path:
     """Write trainer (+ loop, at an episode boundary) state; returns the path."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    payload = {
-        "format_version": FORMAT_VERSION,
-        "condition": trainer.condition.name,
-        "trainer": trainer.state_dict(),
-        "loop": loop.state_dict() if loop is not None else None,
-        "extra": extra or {},
-    }
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(payload, tmp)
-    os.replace(tmp, path)
-    return path
+    return write_checkpoint(path, snapshot(trainer, loop, extra))
 
 
 def load_checkpoint(
@@ -64,3 +99,106 @@ def load_checkpoint(
         # the trainer's weights by up to publish_every steps).
         loop.load_state_dict(payload["loop"])
     return payload["extra"]
+
+
+@dataclass(frozen=True)
+class WrittenCheckpoint:
+    """A checkpoint file that is complete under its final name."""
+
+    path: Path
+    sha256: str
+    write_s: float
+    """Seconds the serialising, writing and hashing took (on the writer's thread)."""
+    thread: str
+    """Name of the thread that wrote it (the app's: ``agsa-checkpoint``)."""
+
+
+def _write_and_hash(path: Path, payload: dict[str, Any]) -> WrittenCheckpoint:
+    t0 = time.perf_counter()
+    write_checkpoint(path, payload)
+    with open(path, "rb") as f:
+        digest = hashlib.file_digest(f, "sha256").hexdigest()
+    return WrittenCheckpoint(path, digest, time.perf_counter() - t0, threading.current_thread().name)
+
+
+class PendingCheckpoint:
+    """One submitted write; ``result`` is what ``on_written`` returned once it ran on the caller's thread."""
+
+    def __init__(self, future: Future[WrittenCheckpoint], on_written: Callable[[WrittenCheckpoint], Any]) -> None:
+        self.future, self.on_written = future, on_written
+        self.done = False
+        self.result: Any = None
+
+
+class CheckpointWriter:
+    """Writes snapshots to files, on the caller's thread or on one background thread.
+
+    ``background=False`` (headless): ``submit`` writes at once, and ``poll`` right after runs its
+    ``on_written``. ``background=True`` (the app): the write runs on the ``agsa-checkpoint`` thread;
+    ``poll`` (the caller's next call, e.g. the block runner's next loop call) runs the ``on_written``
+    of finished writes, in submission order, on the caller's thread, which is where the study
+    database is written. Nothing is handed back for a write that has not finished, so a file still
+    under its temporary name is never registered. A write that failed raises from ``poll`` /
+    ``wait`` (as it would have from a synchronous save) and its temporary file is removed.
+    """
+
+    def __init__(self, background: bool) -> None:
+        self._pool = ThreadPoolExecutor(1, thread_name_prefix="agsa-checkpoint") if background else None
+        self._pending: deque[PendingCheckpoint] = deque()
+        self._closed = False
+
+    @property
+    def background(self) -> bool:
+        return self._pool is not None
+
+    @property
+    def pending(self) -> int:
+        """Writes submitted whose ``on_written`` has not run yet."""
+        return len(self._pending)
+
+    def submit(self, path: str | Path, payload: dict[str, Any],
+               on_written: Callable[[WrittenCheckpoint], Any]) -> PendingCheckpoint:
+        if self._closed:
+            raise RuntimeError("checkpoint writer is closed")
+        if self._pool is not None:
+            # One snapshot in flight at most: a write slower than the checkpoint interval must not
+            # pile up copies of the replay buffers in memory (it does not happen at the shipped intervals).
+            self.wait()
+            future = self._pool.submit(_write_and_hash, Path(path), payload)
+        else:
+            future = Future()
+            try:
+                future.set_result(_write_and_hash(Path(path), payload))
+            except Exception as exc:
+                future.set_exception(exc)
+        ticket = PendingCheckpoint(future, on_written)
+        self._pending.append(ticket)
+        return ticket
+
+    def poll(self) -> None:
+        """Run ``on_written`` for the writes that have finished (oldest first; stops at an unfinished one)."""
+        while self._pending and self._pending[0].future.done():
+            self._finish(self._pending.popleft())
+
+    def wait(self, upto: PendingCheckpoint | None = None) -> None:
+        """Block until every write (or every one up to ``upto``) has finished, and run their ``on_written``."""
+        while self._pending:
+            ticket = self._pending.popleft()
+            self._finish(ticket)
+            if ticket is upto:
+                return
+
+    def _finish(self, ticket: PendingCheckpoint) -> None:
+        written = ticket.future.result()
+        ticket.result = ticket.on_written(written)
+        ticket.done = True
+
+    def close(self) -> None:
+        """Wait for every pending write, then stop the background thread (safe to call twice)."""
+        self._closed = True
+        try:
+            self.wait()
+        finally:
+            if self._pool is not None:
+                self._pool.shutdown(wait=True)
+                self._pool = None

@@ -8,6 +8,7 @@ Each loss is computed right before its own optimizer step.
 
 from __future__ import annotations
 
+import copy
 import threading
 from dataclasses import dataclass, field
 from typing import Any
@@ -114,8 +115,10 @@ class Trainer:
         rows_l: list[dict[str, float]] = []
         rows_g: list[dict[str, float]] = []
         rows_r: list[dict[str, float]] = []
-        with self._lock:
-            for _ in range(n_updates):
+        for _ in range(n_updates):
+            # The lock per update, not per call: a checkpoint's snapshot on the app's interface thread
+            # waits for one update at most, not for the worker's whole chunk (issue 12).
+            with self._lock:
                 if self.train_reward_model:
                     st = self.reward_model.update(self.buffers.d_p, self.rng)
                     if st is not None:
@@ -151,14 +154,24 @@ class Trainer:
 
     # -- checkpoints --------------------------------------------------------------------------
     def state_dict(self) -> dict[str, Any]:
+        """A copy of the whole training state that the training thread cannot change once returned.
+
+        A module's ``state_dict()`` holds its live tensors, and an optimizer's its live moment
+        estimates; they are cloned here, under the lock ``train`` holds, so a checkpoint written
+        later on another thread (agsa/checkpoint.py) is the state at this call. The buffers'
+        ``state_dict`` already returns copies.
+        """
         with self._lock:
-            return {
+            nets = copy.deepcopy({
                 "learner": self.learner.state_dict(),
                 "gate_learner": self.gate_learner.state_dict() if self.gate_learner is not None else None,
                 "reward_model": {
                     "net": self.reward_model.net.state_dict(),
                     "optimizer": self.reward_model.optimizer.state_dict(),
                 },
+            })
+            return {
+                **nets,
                 "buffers": self.buffers.state_dict(),
                 "rng": self.rng.bit_generator.state,
                 "generator": self.generator.get_state(),

@@ -14,7 +14,10 @@ first block when the wall time is up. A QTimer on the interface thread samples e
   view over the sample period (the view freezes during prompts: ``takeovers`` shows how many);
 - buffers_mb: the replay buffers' filled bytes (np.zeros pages become resident as they fill:
   growth the design expects), checkpoints_mb (written next to the database), cpu_pct of this
-  process and the machine's 1-minute load average (context for the frame intervals).
+  process and the machine's 1-minute load average (context for the frame intervals);
+- checkpoints, checkpoint_ui_max_ms, checkpoint_write_max_ms: checkpoints taken so far, and the
+  longest of the period on the interface thread (``StoreHooks.begin_checkpoint``: the snapshot)
+  and on the checkpoint writer's thread (serialise, write, sha256).
 
 At the end it closes the window as the operator would (the session is left resumable), writes
 ``soak.csv``, ``soak.png`` and ``soak.txt`` into ``--out`` and prints the goal checks: RSS
@@ -80,7 +83,8 @@ class Sample:
     frame_p95_ms: float
     frame_max_ms: float
     checkpoints: int
-    checkpoint_save_max_ms: float
+    checkpoint_ui_max_ms: float
+    checkpoint_write_max_ms: float
     py_objects: int
     cpu_pct: float
     load1: float
@@ -127,8 +131,11 @@ class Sampler:
         self._drive_from: float | None = None
         """Set when a block starts: that period's intervals start at its first frame, not at the setup."""
         self.checkpoint_ms: list[float] = []
-        """Wall time of each checkpoint save (on the interface thread, between two control steps)."""
+        """The interface thread's time in each checkpoint (snapshot and submit, between two control steps)."""
+        self.write_ms: list[float] = []
+        """Each checkpoint's serialise + write + sha256 on the checkpoint writer's thread."""
         self._checkpoints_seen = 0
+        self._writes_seen = 0
         self._cpu0 = time.process_time()
 
     def begin(self) -> None:
@@ -151,19 +158,27 @@ class Sampler:
         flow.sig_controller.connect(lambda _c: setattr(self, "_drive_from", time.perf_counter()))
         from app.core.study_block import StoreHooks
 
-        if getattr(StoreHooks.save_checkpoint, "_soak_timed", False):
+        if getattr(StoreHooks.begin_checkpoint, "_soak_timed", False):
             return
-        save = StoreHooks.save_checkpoint
+        begin, register = StoreHooks.begin_checkpoint, StoreHooks.register
 
-        def timed_save(hooks):  # measure only: the same call (every block's checkpoints), timed
+        # Measure only: the same calls (every block's checkpoints), timed. begin_checkpoint is the
+        # part on the interface thread; register runs there too, once the writer thread has written
+        # the file, and carries the write's own time.
+        def timed_begin(hooks):
             t = time.perf_counter()
             try:
-                return save(hooks)
+                return begin(hooks)
             finally:
                 self.checkpoint_ms.append((time.perf_counter() - t) * 1000.0)
 
-        timed_save._soak_timed = True  # type: ignore[attr-defined]
-        StoreHooks.save_checkpoint = timed_save  # type: ignore[method-assign]
+        def timed_register(hooks, written, env_step, snapshot_s):
+            self.write_ms.append(written.write_s * 1000.0)
+            return register(hooks, written, env_step, snapshot_s)
+
+        timed_begin._soak_timed = True  # type: ignore[attr-defined]
+        StoreHooks.begin_checkpoint = timed_begin  # type: ignore[method-assign]
+        StoreHooks.register = timed_register  # type: ignore[method-assign]
 
     def _controller(self):
         flow = self.window.flow if self.window is not None else None
@@ -188,6 +203,8 @@ class Sampler:
         steps = c.loop.stats.env_steps if c is not None else (prev.env_steps if prev else 0)
         saves = self.checkpoint_ms[self._checkpoints_seen:]
         self._checkpoints_seen = len(self.checkpoint_ms)
+        writes = self.write_ms[self._writes_seen:]
+        self._writes_seen = len(self.write_ms)
         self.samples.append(Sample(
             t_s=round(now - self._t0, 2), env_steps=steps,
             steps_per_s=(steps - prev.env_steps) / dt if prev and dt > 0 else float("nan"),
@@ -201,7 +218,8 @@ class Sampler:
             frame_p50_ms=float(np.percentile(gaps_ms, 50)) if gaps_ms.size else float("nan"),
             frame_p95_ms=float(np.percentile(gaps_ms, 95)) if gaps_ms.size else float("nan"),
             frame_max_ms=float(gaps_ms.max()) if gaps_ms.size else float("nan"),
-            checkpoints=len(self.checkpoint_ms), checkpoint_save_max_ms=max(saves, default=float("nan")),
+            checkpoints=len(self.checkpoint_ms), checkpoint_ui_max_ms=max(saves, default=float("nan")),
+            checkpoint_write_max_ms=max(writes, default=float("nan")),
             py_objects=len(gc.get_objects()),
             cpu_pct=100.0 * (cpu - self._cpu0) / dt if dt > 0 else float("nan"),
             load1=os.getloadavg()[0],
@@ -212,7 +230,8 @@ class Sampler:
         print(f"[soak {s.t_s / 60:6.1f} min] steps {s.env_steps:6d}  rss {s.rss_mb:7.1f} MB "
               f"(buffers {s.buffers_mb:6.1f})  threads {s.threads:3d}  fds {s.fds:3d}  wal {s.wal_mb:5.2f} MB  "
               f"frame p50/p95/max {s.frame_p50_ms:5.1f}/{s.frame_p95_ms:6.1f}/{s.frame_max_ms:6.0f} ms  "
-              f"ckpt {s.checkpoints} ({s.checkpoint_save_max_ms:5.0f} ms)  cpu {s.cpu_pct:5.1f} %  "
+              f"ckpt {s.checkpoints} (ui {s.checkpoint_ui_max_ms:4.0f} ms, write {s.checkpoint_write_max_ms:5.0f} ms)  "
+              f"cpu {s.cpu_pct:5.1f} %  "
               f"load {s.load1:4.1f}  {s.phase}", flush=True)
 
     def stop(self) -> None:
@@ -276,12 +295,14 @@ def checks(samples: list[Sample], intervals: list[tuple[float, np.ndarray]], wal
     else:
         check(False, "p95 frame interval: no frames painted in the first or the last window")
     loads = [s.load1 for s in samples]
-    saves = [s.checkpoint_save_max_ms for s in samples if s.checkpoint_save_max_ms == s.checkpoint_save_max_ms]
+    saves = [s.checkpoint_ui_max_ms for s in samples if s.checkpoint_ui_max_ms == s.checkpoint_ui_max_ms]
+    writes = [s.checkpoint_write_max_ms for s in samples if s.checkpoint_write_max_ms == s.checkpoint_write_max_ms]
     lines.append(f"  context: machine load average {min(loads):.1f}..{max(loads):.1f} on {os.cpu_count()} cores; "
                  f"{last.updates} gradient updates, {last.takeovers} takeovers; Python objects "
                  f"{base.py_objects} -> {last.py_objects}")
     lines.append(f"  checkpoints: {last.checkpoints} saved, {last.checkpoints_mb:.0f} MB on disk, "
-                 f"longest save {max(saves, default=0):.0f} ms (on the interface thread)")
+                 f"longest on the interface thread {max(saves, default=0):.0f} ms, longest write "
+                 f"{max(writes, default=0):.0f} ms (on the checkpoint writer's thread)")
     return lines, ok_all
 
 
@@ -319,7 +340,8 @@ def plot(samples: list[Sample], path: Path, title: str) -> None:
                            ("checkpoints folder / 10", col["checkpoints_mb"] / 10)]),
         ("frame interval (ms, log)", [("p50", col["frame_p50_ms"]), ("p95", col["frame_p95_ms"]),
                                       ("longest", col["frame_max_ms"]),
-                                      ("longest checkpoint save", col["checkpoint_save_max_ms"])]),
+                                      ("longest checkpoint, interface thread", col["checkpoint_ui_max_ms"]),
+                                      ("longest checkpoint write (writer thread)", col["checkpoint_write_max_ms"])]),
         ("env steps per second", [("env steps/s", col["steps_per_s"])]),
         ("per minute", [("takeovers (the scene freezes)", rate(col["takeovers"])),
                         ("gradient updates / 100", rate(col["updates"]) / 100)]),

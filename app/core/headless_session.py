@@ -115,12 +115,15 @@ def run_block(store: StudyStore, protocol: Protocol, session: StudySession, plan
     s = loop.stats
     outcome = {"human_share": s.human_steps / max(1, s.env_steps), "success_rate": 0.0}
     episodes = opts.test_episodes if opts.test_episodes is not None else protocol.model.blocks.test_episodes
-    if block.train and episodes > 0:
-        ckpt = block.final_checkpoint()
-        summary = evaluator(env, lambda o: loop.agents.policy.act(o, explore=False), episodes)
-        assert plan.block_id is not None
-        store.add_evaluation(plan.block_id, summary, checkpoint_id=ckpt)
-        outcome["success_rate"] = float(summary.get("success_rate") or 0.0)
+    try:
+        if block.train and episodes > 0:
+            ckpt = block.final_checkpoint()
+            summary = evaluator(env, lambda o: loop.agents.policy.act(o, explore=False), episodes)
+            assert plan.block_id is not None
+            store.add_evaluation(plan.block_id, summary, checkpoint_id=ckpt)
+            outcome["success_rate"] = float(summary.get("success_rate") or 0.0)
+    finally:
+        block.close()
     session.finish_block(s.env_steps)
     return outcome
 

@@ -205,6 +205,9 @@ class BlocksSection(_Model):
     """Held-out evaluation episodes of the learning agent after each block (0 = none)."""
     checkpoint_every: Annotated[int, Field(ge=1, le=MAX_BLOCK_STEPS)] = 2_000
     """Save a checkpoint every this many environment steps; resuming restarts from the last one."""
+    keep_checkpoints: Annotated[int, Field(ge=1, le=1_000)] = 2
+    """Checkpoint files kept per block (over its resumed attempts): the newest this many; older ones are
+    deleted as new ones are written, except one a held-out evaluation or a resumed attempt started from."""
     freeze_during_prompts: bool = True
     """True: the scene freezes while the alert waits for the participant to take over. False: it
     keeps moving during the alert, slowed to ``alert_slow_rate``, the car coasting (the agent's

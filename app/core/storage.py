@@ -679,6 +679,35 @@ class StudyStore:
             ids,
         )
 
+    def prunable_checkpoints(self, session_id: int, block_index: int, keep: int) -> list[dict[str, Any]]:
+        """The checkpoints of one block's chain of attempts that pruning may delete, oldest first.
+
+        All but the newest ``keep`` (newest as ``last_checkpoint`` orders them, so the one a resume
+        would load is never among them), and of those only the ones no evaluation and no resumed
+        attempt references.
+        """
+        rows = self.query(
+            "SELECT c.*, (EXISTS (SELECT 1 FROM evaluations e WHERE e.checkpoint_id = c.checkpoint_id)"
+            " OR EXISTS (SELECT 1 FROM blocks r WHERE r.resumed_from_checkpoint = c.checkpoint_id)) AS referenced"
+            " FROM checkpoints c JOIN blocks b ON b.block_id = c.block_id"
+            " WHERE b.session_id = ? AND b.block_index = ? ORDER BY c.env_step DESC, c.checkpoint_id DESC",
+            (session_id, block_index),
+        )
+        return [{k: v for k, v in r.items() if k != "referenced"} for r in reversed(rows[max(keep, 1):])
+                if not r["referenced"]]
+
+    def delete_checkpoint(self, checkpoint_id: int) -> bool:
+        """Delete a checkpoint's row (its ``checkpoint_sessions`` go with it) unless something references it."""
+        with self._lock:
+            self._flush_locked()
+            cur = self._conn.execute(
+                "DELETE FROM checkpoints WHERE checkpoint_id = ?"
+                " AND NOT EXISTS (SELECT 1 FROM evaluations WHERE evaluations.checkpoint_id = ?)"
+                " AND NOT EXISTS (SELECT 1 FROM blocks WHERE blocks.resumed_from_checkpoint = ?)",
+                (checkpoint_id, checkpoint_id, checkpoint_id),
+            )
+            return cur.rowcount == 1
+
     def checkpoints(self, block_id: int) -> list[dict[str, Any]]:
         return self.query("SELECT * FROM checkpoints WHERE block_id = ? ORDER BY checkpoint_id", (block_id,))
 

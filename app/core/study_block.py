@@ -6,24 +6,28 @@ and the app.
 into the trainer *and* the loop (the step count continues from it), and puts the block's
 ``BlockRunner`` (agsa/block.py: the schedule) over it with ``StoreHooks``: the runner's
 training-log rows go to ``training_progress``, its checkpoints to ``checkpoint_dir`` and the
-``checkpoints`` table (name, sha256). ``evaluation_summary`` is the one form of a held-out
-evaluation stored in ``evaluations``.
+``checkpoints`` table (name, sha256), the newest ``blocks.keep_checkpoints`` of them kept per block.
+``evaluation_summary`` is the one form of a held-out evaluation stored in ``evaluations``.
 
 The headless session runs the block with ``runner.run()`` and updates inline; the app ticks
 the loop from its timer, hands the runner each tick's events, and runs the updates on its
-worker thread (``runner.updates``).
+worker thread (``runner.updates``) and its checkpoint writes on the checkpoint writer's thread
+(``StoreHooks``); it closes the block (``StudyBlock.close``) at the block's end and when quitting,
+which waits for them.
 """
 
 from __future__ import annotations
 
-import hashlib
 import logging
+import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from agsa.block import BlockHooks, BlockRunner, BlockSchedule
+from agsa.checkpoint import CheckpointWriter, PendingCheckpoint, WrittenCheckpoint, snapshot
 from agsa.conditions import Condition, get_condition
 from agsa.config import AGSAConfig
 from agsa.evaluation import EvalSummary
@@ -44,17 +48,55 @@ def evaluation_summary(s: EvalSummary) -> dict[str, Any]:
             "route_completion_mean": s.route_completion}
 
 
+def prune_checkpoints(store: StudyStore, session_id: int, block_index: int, keep: int) -> list[dict[str, Any]]:
+    """Delete one block chain's checkpoints beyond its newest ``keep`` that nothing references
+    (``StudyStore.prunable_checkpoints``): file and row, each logged; returns the rows deleted.
+
+    The file goes first, then the row: a crash in between leaves a row whose file is gone, which the
+    next pruning removes (missing_ok); the other order could leave a file holding participant data
+    that no row names, out of withdrawal's reach.
+    """
+    pruned = []
+    with store.lock:
+        for row in store.prunable_checkpoints(session_id, block_index, keep):
+            # The block-end checkpoint can land on the step (so the file name) of a periodic one just taken.
+            shared = store.query_one("SELECT 1 FROM checkpoints WHERE path = ? AND checkpoint_id != ?",
+                                     (row["path"], row["checkpoint_id"]))
+            if shared is None:
+                Path(row["path"]).unlink(missing_ok=True)
+            if store.delete_checkpoint(row["checkpoint_id"]):
+                log.info("pruned checkpoint %d (block %d, env step %d): deleted %s", row["checkpoint_id"],
+                         row["block_id"], row["env_step"], row["path"])
+                pruned.append(row)
+    return pruned
+
+
 class StoreHooks(BlockHooks):
-    """The block runner's log rows and checkpoints, into the study database."""
+    """The block runner's log rows and checkpoints, into the study database.
+
+    A checkpoint is a snapshot taken here, on the caller's thread, at the episode boundary
+    (agsa/checkpoint.py ``snapshot``), and a write by ``writer``: on this thread (headless) or on
+    the writer's background thread (the app, so the interface never waits for serialising and
+    disk). Its row is added on this thread, the store's, once the file is complete: the next
+    runner call polls (``events``); the block-end checkpoint and ``close`` wait. Then the chain's
+    checkpoints beyond ``keep`` are pruned (``prune``).
+    """
 
     def __init__(self, store: StudyStore, session_id: int, participant_id: str, plan: BlockPlan,
-                 trainer: Trainer, loop: InteractionLoop, checkpoint_dir: Path) -> None:
+                 trainer: Trainer, loop: InteractionLoop, checkpoint_dir: Path, *, writer: CheckpointWriter,
+                 keep: int) -> None:
         self.store, self.session_id, self.participant_id, self.plan = store, session_id, participant_id, plan
         self.trainer, self.loop, self.checkpoint_dir = trainer, loop, Path(checkpoint_dir)
+        self.writer = writer
+        self.keep = keep
+        """Checkpoints kept per block chain (protocol ``blocks.keep_checkpoints``)."""
         self.on_events: Callable[[list[Any]], None] | None = None
         """Optional: called with each loop call's events (the headless crash hook)."""
+        self.last_snapshot_s = 0.0
+        """Seconds the latest snapshot took on the caller's thread (the log; benchmarks)."""
 
     def events(self, events: list[Any]) -> None:
+        self.writer.poll()
         if self.on_events is not None:
             self.on_events(events)
 
@@ -64,18 +106,36 @@ class StoreHooks(BlockHooks):
             self.store.add_training_progress(self.plan.block_id, env_step, stats)
 
     def checkpoint(self) -> None:
-        self.save_checkpoint()
+        """The runner's periodic checkpoint: snapshot now, the write in the writer's time."""
+        self.begin_checkpoint()
 
-    def save_checkpoint(self) -> int:
-        """Checkpoint the block (at an episode boundary) and register it; returns the checkpoint id."""
-        from agsa.checkpoint import save_checkpoint
-
+    def begin_checkpoint(self) -> PendingCheckpoint:
+        """Snapshot the block (at an episode boundary) and submit its write; registered when written."""
         plan, step = self.plan, self.loop.stats.env_steps
         assert plan.block_id is not None
         name = f"{self.participant_id}_ses{self.session_id}_b{plan.index}_a{plan.attempt}_{step}.pt"
-        path = save_checkpoint(self.checkpoint_dir / name, self.trainer, self.loop)
-        digest = hashlib.sha256(path.read_bytes()).hexdigest()
-        return self.store.add_checkpoint(plan.block_id, step, path, [self.session_id], sha256=digest)
+        t0 = time.perf_counter()
+        payload = snapshot(self.trainer, self.loop)
+        self.last_snapshot_s = taken_s = time.perf_counter() - t0
+        return self.writer.submit(self.checkpoint_dir / name, payload,
+                                  lambda written: self.register(written, step, taken_s))
+
+    def register(self, written: WrittenCheckpoint, env_step: int, snapshot_s: float) -> int:
+        """A complete checkpoint file: its row, then pruning (on the store's thread)."""
+        assert self.plan.block_id is not None
+        cid = self.store.add_checkpoint(self.plan.block_id, env_step, written.path, [self.session_id],
+                                        sha256=written.sha256)
+        log.info("checkpoint %d at env step %d: snapshot %.0f ms on %s, written in %.0f ms on %s", cid, env_step,
+                 1000 * snapshot_s, threading.current_thread().name, 1000 * written.write_s, written.thread)
+        self.prune()
+        return cid
+
+    def prune(self) -> list[dict[str, Any]]:
+        return prune_checkpoints(self.store, self.session_id, self.plan.index, self.keep)
+
+    def close(self) -> None:
+        """Wait for the pending writes, register them, and stop the writer (block end, quitting)."""
+        self.writer.close()
 
 
 @dataclass
@@ -101,8 +161,24 @@ class StudyBlock:
         return self.condition.human_gated
 
     def final_checkpoint(self) -> int | None:
-        """The block-end checkpoint before the held-out evaluation (only at an episode boundary)."""
-        return self.hooks.save_checkpoint() if self.train and self.loop.at_episode_boundary else None
+        """The block-end checkpoint before the held-out evaluation (only at an episode boundary), written
+        and registered when this returns: the evaluation's row references it."""
+        return self.checkpoint_id(self.begin_final_checkpoint())
+
+    def begin_final_checkpoint(self) -> PendingCheckpoint | None:
+        """``final_checkpoint`` in two halves (the app: written while the agent is tested)."""
+        return self.hooks.begin_checkpoint() if self.train and self.loop.at_episode_boundary else None
+
+    def checkpoint_id(self, pending: PendingCheckpoint | None) -> int | None:
+        """Wait until ``pending`` is written and registered; its checkpoint id (None for None)."""
+        if pending is None:
+            return None
+        self.hooks.writer.wait(pending)
+        return int(pending.result)
+
+    def close(self) -> None:
+        """Block end or quitting: every checkpoint submitted is written and registered (or failed)."""
+        self.hooks.close()
 
 
 def open_block(store: StudyStore, protocol: Protocol, session_id: int, participant_id: str, plan: BlockPlan,
@@ -133,7 +209,11 @@ def open_block(store: StudyStore, protocol: Protocol, session_id: int, participa
     train = plan.kind == "condition"
     schedule = BlockSchedule(env_steps=plan.env_steps, updates_per_step=cfg.updates_per_step, train=train,
                              checkpoint_every=checkpoint_every)
-    hooks = StoreHooks(store, session_id, participant_id, plan, trainer, loop, checkpoint_dir)
+    # Headless, the checkpoint is written where it is taken (one thread, as before); the app's interface
+    # thread only takes the snapshot and the writer's thread writes it.
+    hooks = StoreHooks(store, session_id, participant_id, plan, trainer, loop, checkpoint_dir,
+                       writer=CheckpointWriter(background=not inline),
+                       keep=int(protocol.model.blocks.keep_checkpoints))
     runner = BlockRunner.inline(loop, trainer, schedule, hooks) if inline else BlockRunner(loop, schedule, None, hooks)
     recorder = Recorder(store, plan.block_id)
     return StudyBlock(plan, cond, cfg, trainer, loop, recorder, runner, hooks)

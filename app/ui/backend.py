@@ -76,6 +76,7 @@ class SessionBackend:
     def interrupt(self) -> None:
         """Leave the session resumable (quit mid-session): the running block restarts on resume."""
         if self.block is not None:
+            self.block.close()  # a checkpoint being written is registered: resume starts from the newest
             self.block.recorder.detach()
             self.block = None
         self.store.flush()
@@ -143,6 +144,7 @@ class SessionBackend:
     def end_block(self, env_steps_done: int) -> None:
         if self.block is None:
             return
+        self.block.close()
         self.block.recorder.detach()
         self.block = None
         self.session.finish_block(env_steps_done)
@@ -171,6 +173,8 @@ class SessionBackend:
         self.session.submit_questionnaire(inst.id, rows)
 
     def close(self) -> None:
+        if self.block is not None:
+            self.block.close()
         if self.env is not None and self.env_factory is None:  # a shared env is closed by its owner
             self.env.close()
         self.env = None

@@ -330,7 +330,9 @@ class SessionFlow(QObject):
         from agsa.evaluation import run_episode
 
         env = self.backend.ensure_env()
-        ckpt = blk.final_checkpoint()
+        # Snapshot now; the file is written while the agent is tested and registered before the
+        # evaluation that references it (end_block waits for it if the evaluation fails).
+        ckpt = blk.begin_final_checkpoint()
         seeds = self.backend.evaluation_seeds()
         screen = TextScreen("Short break", "Please rest for a moment while the agent is tested on new roads.\n\n"
                             "The next screen appears by itself.", [], subtitle="")
@@ -350,7 +352,7 @@ class SessionFlow(QObject):
                 if len(stats) < len(seeds):
                     QTimer.singleShot(0, one)
                     return
-                summary = self.backend.record_evaluation(stats, ckpt)
+                summary = self.backend.record_evaluation(stats, blk.checkpoint_id(ckpt))
                 self.sig_evaluation.emit(summary)
             except Exception as exc:  # a failed evaluation must not lose the block
                 log.exception("held-out evaluation failed")
