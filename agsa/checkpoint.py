@@ -124,10 +124,13 @@ def _write_and_hash(path: Path, payload: dict[str, Any]) -> WrittenCheckpoint:
 class PendingCheckpoint:
     """One submitted write; ``result`` is what ``on_written`` returned once it ran on the caller's thread."""
 
-    def __init__(self, future: Future[WrittenCheckpoint], on_written: Callable[[WrittenCheckpoint], Any]) -> None:
-        self.future, self.on_written = future, on_written
+    def __init__(self, path: Path, future: Future[WrittenCheckpoint],
+                 on_written: Callable[[WrittenCheckpoint], Any]) -> None:
+        self.path, self.future, self.on_written = path, future, on_written
         self.done = False
         self.result: Any = None
+        self.error: BaseException | None = None
+        """The write's exception, when ``on_error`` took it instead of raising."""
 
 
 class CheckpointWriter:
@@ -138,11 +141,14 @@ class CheckpointWriter:
     ``poll`` (the caller's next call, e.g. the block runner's next loop call) runs the ``on_written``
     of finished writes, in submission order, on the caller's thread, which is where the study
     database is written. Nothing is handed back for a write that has not finished, so a file still
-    under its temporary name is never registered. A write that failed raises from ``poll`` /
-    ``wait`` (as it would have from a synchronous save) and its temporary file is removed.
+    under its temporary name is never registered. A write that failed leaves no file; its exception
+    goes to ``on_error(path, exc)`` on the caller's thread if given, else raises from ``poll`` /
+    ``wait`` (as it would have from a synchronous save).
     """
 
-    def __init__(self, background: bool) -> None:
+    def __init__(self, background: bool,
+                 on_error: Callable[[Path, BaseException], None] | None = None) -> None:
+        self.on_error = on_error
         self._pool = ThreadPoolExecutor(1, thread_name_prefix="agsa-checkpoint") if background else None
         self._pending: deque[PendingCheckpoint] = deque()
         self._closed = False
@@ -171,7 +177,7 @@ class CheckpointWriter:
                 future.set_result(_write_and_hash(Path(path), payload))
             except Exception as exc:
                 future.set_exception(exc)
-        ticket = PendingCheckpoint(future, on_written)
+        ticket = PendingCheckpoint(Path(path), future, on_written)
         self._pending.append(ticket)
         return ticket
 
@@ -189,9 +195,15 @@ class CheckpointWriter:
                 return
 
     def _finish(self, ticket: PendingCheckpoint) -> None:
-        written = ticket.future.result()
-        ticket.result = ticket.on_written(written)
         ticket.done = True
+        exc = ticket.future.exception()
+        if exc is None:
+            ticket.result = ticket.on_written(ticket.future.result())
+        elif self.on_error is not None:
+            ticket.error = exc
+            self.on_error(ticket.path, exc)
+        else:
+            raise exc
 
     def close(self) -> None:
         """Wait for every pending write, then stop the background thread (safe to call twice)."""

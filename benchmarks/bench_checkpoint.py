@@ -60,7 +60,7 @@ def fill(block: StudyBlock, steps: int, rng: np.random.Generator) -> None:
 def measure(block: StudyBlock, background: bool, repeats: int) -> tuple[list[float], list[float], list[float], float]:
     """(calling thread ms, snapshot ms, write ms, file MB) of ``repeats`` checkpoints."""
     hooks = block.hooks
-    hooks.writer = CheckpointWriter(background=background)
+    hooks.writer = CheckpointWriter(background, on_error=hooks.write_failed)
     caller_ms: list[float] = []
     snapshot_ms: list[float] = []
     write_ms: list[float] = []

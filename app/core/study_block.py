@@ -83,11 +83,12 @@ class StoreHooks(BlockHooks):
     """
 
     def __init__(self, store: StudyStore, session_id: int, participant_id: str, plan: BlockPlan,
-                 trainer: Trainer, loop: InteractionLoop, checkpoint_dir: Path, *, writer: CheckpointWriter,
+                 trainer: Trainer, loop: InteractionLoop, checkpoint_dir: Path, *, background: bool,
                  keep: int) -> None:
         self.store, self.session_id, self.participant_id, self.plan = store, session_id, participant_id, plan
         self.trainer, self.loop, self.checkpoint_dir = trainer, loop, Path(checkpoint_dir)
-        self.writer = writer
+        self.writer = CheckpointWriter(background, on_error=self.write_failed)
+        """Where the files are written: on this thread (``background`` False: headless) or its own."""
         self.keep = keep
         """Checkpoints kept per block chain (protocol ``blocks.keep_checkpoints``)."""
         self.on_events: Callable[[list[Any]], None] | None = None
@@ -105,15 +106,33 @@ class StoreHooks(BlockHooks):
             assert self.plan.block_id is not None
             self.store.add_training_progress(self.plan.block_id, env_step, stats)
 
+    def _name(self, step: int) -> str:
+        plan = self.plan
+        return f"{self.participant_id}_ses{self.session_id}_b{plan.index}_a{plan.attempt}_{step}.pt"
+
+    def remove_stale_temporaries(self) -> list[Path]:
+        """Delete this block's half-written checkpoint files left by a killed process (never registered).
+
+        Only this session's files of this block: the session is this process's (its lease), so no live
+        writer can own them, while another session's may be being written right now.
+        """
+        pattern = f"{self.participant_id}_ses{self.session_id}_b{self.plan.index}_a*_*.pt.tmp"
+        stale = sorted(self.checkpoint_dir.glob(pattern)) if self.checkpoint_dir.is_dir() else []
+        for path in stale:
+            path.unlink(missing_ok=True)
+            log.info("removed a half-written checkpoint left by an earlier run: %s", path)
+        return stale
+
     def checkpoint(self) -> None:
         """The runner's periodic checkpoint: snapshot now, the write in the writer's time."""
         self.begin_checkpoint()
+        self.writer.poll()  # synchronous (headless): registered at once, as the write is done
 
     def begin_checkpoint(self) -> PendingCheckpoint:
         """Snapshot the block (at an episode boundary) and submit its write; registered when written."""
-        plan, step = self.plan, self.loop.stats.env_steps
-        assert plan.block_id is not None
-        name = f"{self.participant_id}_ses{self.session_id}_b{plan.index}_a{plan.attempt}_{step}.pt"
+        step = self.loop.stats.env_steps
+        assert self.plan.block_id is not None
+        name = self._name(step)
         t0 = time.perf_counter()
         payload = snapshot(self.trainer, self.loop)
         self.last_snapshot_s = taken_s = time.perf_counter() - t0
@@ -132,6 +151,16 @@ class StoreHooks(BlockHooks):
 
     def prune(self) -> list[dict[str, Any]]:
         return prune_checkpoints(self.store, self.session_id, self.plan.index, self.keep)
+
+    def write_failed(self, path: Path, exc: BaseException) -> None:
+        """A checkpoint could not be written (a full disk): the block goes on, and the previous
+        checkpoint stays the one a resume starts from; the operator learns of it from the log and the
+        session's notes."""
+        log.error("checkpoint %s could not be written (%s: %s); the previous one stays the latest",
+                  path.name, type(exc).__name__, exc, exc_info=exc)
+        self.store.add_note(f"checkpoint {path.name} could not be written: {type(exc).__name__}: {exc}",
+                            session_id=self.session_id, participant_id=self.participant_id, author="app",
+                            kind="event")
 
     def close(self) -> None:
         """Wait for the pending writes, register them, and stop the writer (block end, quitting)."""
@@ -170,11 +199,12 @@ class StudyBlock:
         return self.hooks.begin_checkpoint() if self.train and self.loop.at_episode_boundary else None
 
     def checkpoint_id(self, pending: PendingCheckpoint | None) -> int | None:
-        """Wait until ``pending`` is written and registered; its checkpoint id (None for None)."""
+        """Wait until ``pending`` is written and registered; its checkpoint id (None for None, or if the
+        write failed: the evaluation is then stored without one, as after a block that ended mid-episode)."""
         if pending is None:
             return None
         self.hooks.writer.wait(pending)
-        return int(pending.result)
+        return None if pending.result is None else int(pending.result)
 
     def close(self) -> None:
         """Block end or quitting: every checkpoint submitted is written and registered (or failed)."""
@@ -212,8 +242,8 @@ def open_block(store: StudyStore, protocol: Protocol, session_id: int, participa
     # Headless, the checkpoint is written where it is taken (one thread, as before); the app's interface
     # thread only takes the snapshot and the writer's thread writes it.
     hooks = StoreHooks(store, session_id, participant_id, plan, trainer, loop, checkpoint_dir,
-                       writer=CheckpointWriter(background=not inline),
-                       keep=int(protocol.model.blocks.keep_checkpoints))
+                       background=not inline, keep=int(protocol.model.blocks.keep_checkpoints))
+    hooks.remove_stale_temporaries()
     runner = BlockRunner.inline(loop, trainer, schedule, hooks) if inline else BlockRunner(loop, schedule, None, hooks)
     recorder = Recorder(store, plan.block_id)
     return StudyBlock(plan, cond, cfg, trainer, loop, recorder, runner, hooks)

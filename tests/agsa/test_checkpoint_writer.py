@@ -117,6 +117,7 @@ def test_the_synchronous_writer_writes_at_once_on_the_callers_thread(tmp_path):
 
 
 def test_a_failed_write_leaves_no_file_and_raises_on_the_callers_thread(tmp_path, monkeypatch):
+    """Without ``on_error`` (the study block passes one: tests/app/test_checkpoint_store.py)."""
     trainer, loop = _run_to_boundary()
     real_save = torch.save
 

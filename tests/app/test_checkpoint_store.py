@@ -90,6 +90,21 @@ def test_a_checkpoint_being_written_is_never_registered(tmp_path: Path, monkeypa
         assert all(not r["path"].endswith(".tmp") for r in store.checkpoints(block.plan.block_id))
 
 
+def test_a_killed_writes_temporary_file_is_removed_when_the_block_reopens(tmp_path: Path) -> None:
+    protocol = _protocol(tmp_path, keep=2)
+    ckpt = tmp_path / "ckpt"
+    ckpt.mkdir()
+    # What a kill mid-write leaves: this session's block 1 (attempt 1), and another session's file.
+    ours, theirs = ckpt / "P001_ses1_b1_a1_500.pt.tmp", ckpt / "P002_ses2_b1_a1_500.pt.tmp"
+    ours.write_bytes(b"half")
+    theirs.write_bytes(b"being written by another live session")
+    with StudyStore(tmp_path / "s.sqlite") as store:
+        block = _app_block(tmp_path, protocol, store)
+        assert (block.hooks.session_id, block.plan.index) == (1, 1)
+        block.close()
+    assert not ours.exists() and theirs.exists()
+
+
 def test_pruning_keeps_the_newest_and_every_referenced_checkpoint(tmp_path: Path, pilot, caplog) -> None:
     with StudyStore(tmp_path / "s.sqlite") as store:
         session = StudySession.new(store, pilot, "P001", "0.1.0")
@@ -187,3 +202,30 @@ def test_a_pruned_block_resumes_from_its_newest_checkpoint_as_the_uninterrupted_
         expected = [{k: v for k, v in r.items() if k not in drop}
                     for r in whole_steps[first["block_index"]] if r["env_step"] >= rows[0]["env_step"]]
         assert len(resumed) == 60 - rows[0]["env_step"] and resumed == expected
+
+
+def test_a_failed_write_is_reported_and_the_block_goes_on(tmp_path: Path, monkeypatch, caplog) -> None:
+    protocol = _protocol(tmp_path, keep=5)
+    with StudyStore(tmp_path / "s.sqlite") as store:
+        block = _app_block(tmp_path, protocol, store)
+        real_save = torch.save
+
+        def full_disk(obj, f, *a, **kw):
+            f.write(b"PK\x03\x04 part of a checkpoint")
+            raise OSError(28, "No space left on device")
+
+        monkeypatch.setattr(torch, "save", full_disk)
+        _to_next_boundary(block)
+        with caplog.at_level(logging.ERROR, logger="app.core.study_block"):
+            block.hooks.checkpoint()
+            block.hooks.writer.wait()
+        assert store.checkpoints(block.plan.block_id) == [] and not list((tmp_path / "ckpt").iterdir())
+        assert any("could not be written" in r.getMessage() for r in caplog.records)
+        (note,) = [n for n in store.notes(session_id=block.hooks.session_id) if "could not be written" in n["text"]]
+        assert "No space left" in note["text"]
+        monkeypatch.setattr(torch, "save", real_save)
+        _to_next_boundary(block)  # the block went on; the next checkpoint is written and registered
+        final = block.final_checkpoint()
+        block.close()
+        (row,) = store.checkpoints(block.plan.block_id)
+        assert row["checkpoint_id"] == final and Path(row["path"]).is_file()
