@@ -188,6 +188,8 @@ class CheckpointWriter:
 
     def wait(self, upto: PendingCheckpoint | None = None) -> None:
         """Block until every write (or every one up to ``upto``) has finished, and run their ``on_written``."""
+        if upto is not None and upto.done:  # handed back already (a poll)
+            return
         while self._pending:
             ticket = self._pending.popleft()
             self._finish(ticket)
