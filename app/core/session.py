@@ -186,14 +186,23 @@ class StudySession:
         answered = {(a["block_id"], a["instrument_id"]) for a in self.store.answers(self.session_id)}
         completed = {b["block_index"]: b for b in blocks if b["status"] == "completed"}
         self._pos = 0
-        while self._pos < len(self.plans) and self.plans[self._pos].index in completed:
+        started = {b["block_index"] for b in blocks}
+
+        def passed(plan: BlockPlan) -> bool:
+            # Completed, or a practice the first run dropped (practice_steps = 0): a later block has rows and
+            # this one none. Without the second case a resumed session reran the practice (or, with practice
+            # dropped again, started the interrupted block as attempt 1 from scratch).
+            later = any(i > plan.index for i in started)
+            return plan.index in completed or (plan.kind == "practice" and plan.index not in started and later)
+
+        while self._pos < len(self.plans) and passed(self.plans[self._pos]):
             self._pos += 1
         interrupted = [b for b in blocks if b["status"] == "running"]
         for b in interrupted:
             self.store.end_block(b["block_id"], "interrupted", None)
         # A finished condition block whose questionnaire is incomplete goes back to the questionnaire.
-        if self._pos > 0 and self._state == SessionState.READY:
-            last = self.plans[self._pos - 1]
+        if self._pos > 0 and self._state == SessionState.READY and self.plans[self._pos - 1].index in completed:
+            last = self.plans[self._pos - 1]  # (not a dropped practice: it has no row)
             brow = completed[last.index]
             missing = [i for i in self._instruments_after(last) if (brow["block_id"], i.id) not in answered]
             if missing:
@@ -201,23 +210,31 @@ class StudySession:
                 self._pending = missing
                 self._state = SessionState.QUESTIONNAIRE
         if self._pos < len(self.plans):
-            plan = self.plans[self._pos]
-            chain = [b["block_id"] for b in blocks if b["block_index"] == plan.index]
-            if chain:
-                ckpt = self.store.last_checkpoint(chain) if plan.kind == "condition" else None
-                self.plans[self._pos] = replace(plan, attempt=len(chain) + 1, resume_from_block=chain[-1],
-                                                checkpoint=ckpt)
+            self._attach_resume(blocks)
         elif self._state == SessionState.READY:
             self._state = SessionState.CLOSING
             self._pending = self._instruments_closing_missing(answered)
-        msg = f"session resumed in state {self._state.value}"
-        if self._pos < len(self.plans) and self.plans[self._pos].resume_from_block is not None:
-            p = self.plans[self._pos]
-            msg += (f"; block {p.index} ({p.condition}) restarts as attempt {p.attempt} from "
-                    + (f"checkpoint {p.checkpoint['checkpoint_id']} at env step {p.start_env_step}"
-                       if p.checkpoint else "scratch (no checkpoint)"))
-        self.store.add_note(msg, session_id=self.session_id, kind="event", author="app")
+        self.store.add_note(f"session resumed in state {self._state.value}{self._resume_phrase()}",
+                            session_id=self.session_id, kind="event", author="app")
         self.store.set_session_state(self.session_id, self._state.value, "running")
+
+    def _attach_resume(self, blocks: list[dict[str, Any]]) -> bool:
+        """Make the next block the next attempt of its interrupted chain (from its newest checkpoint)."""
+        plan = self.plans[self._pos]
+        chain = [b["block_id"] for b in blocks if b["block_index"] == plan.index]
+        if not chain or plan.resume_from_block is not None:
+            return False
+        ckpt = self.store.last_checkpoint(chain) if plan.kind == "condition" else None
+        self.plans[self._pos] = replace(plan, attempt=len(chain) + 1, resume_from_block=chain[-1], checkpoint=ckpt)
+        return True
+
+    def _resume_phrase(self) -> str:
+        if self._pos >= len(self.plans) or self.plans[self._pos].resume_from_block is None:
+            return ""
+        p = self.plans[self._pos]
+        return (f"; block {p.index} ({p.condition}) restarts as attempt {p.attempt} from "
+                + (f"checkpoint {p.checkpoint['checkpoint_id']} at env step {p.start_env_step}"
+                   if p.checkpoint else "scratch (no checkpoint)"))
 
     # -- state ----------------------------------------------------------------------------
     @property

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -121,3 +122,32 @@ def test_practice_steps_0_means_no_practice_block(tmp_path: Path, pilot) -> None
         assert store.query("SELECT COUNT(*) AS n FROM evaluations")[0]["n"] == 0
         with pytest.raises(UserError, match="at least 1 step"):
             s.set_budgets(condition_steps=0)
+
+
+@pytest.mark.parametrize("practice_again", [0, None])
+def test_a_session_run_without_practice_resumes_its_interrupted_block(tmp_path: Path, pilot, practice_again) -> None:
+    """Practice dropped (--practice-steps 0) when the session first ran: resuming it, with or without 0
+    again, continues the interrupted block from its checkpoint (attempt 2), and no practice is run."""
+    env = ChainEnv(length=8, danger=(5,), seed=0)
+    part = ChainParticipant(env, seed=0)
+    store = StudyStore(tmp_path / "s.sqlite")
+    with pytest.raises(SessionStopped):
+        run_session(store, pilot, env, part, replace(opts(tmp_path, stop_after_env_steps=40), practice_steps=0),
+                    participant_id="P001", evaluator=chain_evaluator)
+    store.flush()
+    store._conn.close()
+    store._closed = True
+    with StudyStore(tmp_path / "s.sqlite") as store:
+        (row,) = store.interrupted_sessions()
+        (first,) = store.blocks(row["session_id"])
+        last = store.last_checkpoint([first["block_id"]])
+        assert first["kind"] == "condition" and last is not None
+        s = StudySession.resume(store, pilot, row["session_id"])
+        o = opts(tmp_path) if practice_again is None else replace(opts(tmp_path), practice_steps=practice_again)
+        s = run_session(store, pilot, env, part, o, session=s, evaluator=chain_evaluator)
+        assert s.state == SessionState.COMPLETED
+        blocks = store.blocks(row["session_id"])
+        assert [b["kind"] for b in blocks] == ["condition"] * 3
+        again = [b for b in blocks if b["block_index"] == first["block_index"]]
+        assert [(b["attempt"], b["status"]) for b in again] == [(1, "interrupted"), (2, "completed")]
+        assert again[1]["resumed_from_checkpoint"] == last["checkpoint_id"]
