@@ -41,6 +41,9 @@ from agsa.trainer import Trainer
 
 log = logging.getLogger("agsa.runner")
 
+PROGRESS_FILE_SECONDS = 1.0
+"""How often ``SimulationSpec.progress_file`` is rewritten (a grid display polls about as often)."""
+
 TRAIN_LOG_FIELDS = [
     "env_step",
     "wall_seconds",
@@ -91,6 +94,11 @@ class SimulationSpec:
     """Show a tqdm progress bar on stderr."""
     resume: Path | None = None
     """Continue from this checkpoint (same condition) instead of starting afresh."""
+    torch_threads: int = 1
+    """Threads torch may use in this process; a benchmark cell gets as many as the CPUs reserved for it."""
+    progress_file: Path | None = None
+    """JSON file rewritten about once a second with the env steps done (``{"env_step", "env_steps"}``),
+    for a benchmark driver that watches cells running in other processes or on other nodes."""
     participant_alone_cache: Path | None = None
     """JSON file holding the participant-alone test scores. They depend only on the participant,
     the seed, the episode count and the env config, so a benchmark grid scores them once per
@@ -123,7 +131,7 @@ def run_simulation(
     """
     import torch
 
-    torch.set_num_threads(1)
+    torch.set_num_threads(spec.torch_threads)
     out = Path(spec.out_dir)
     out.mkdir(parents=True, exist_ok=True)
     condition = get_condition(spec.condition)
@@ -205,6 +213,7 @@ def run_simulation(
         (out / "takeovers.csv").unlink()  # a fresh run's takeovers only
     hooks = _RunHooks(out, loop, condition.human_gated, log_writer, log_fh, _progress(spec, loop.stats.env_steps),
                       t_start)
+    hooks.progress_file, hooks.env_steps_total = spec.progress_file, spec.env_steps
 
     def evaluate_due() -> None:
         clock.train += time.perf_counter() - hooks.t_train
@@ -302,6 +311,9 @@ class _RunHooks(BlockHooks):
         self.t_train = 0.0
         self.on_evaluate: Callable[[], None] = lambda: None
         self.on_checkpoint: Callable[[], Any] = lambda: None
+        self.progress_file: Path | None = None
+        self.env_steps_total = 0
+        self._progress_written = 0.0
 
     def evaluate(self) -> None:
         self.on_evaluate()
@@ -313,6 +325,8 @@ class _RunHooks(BlockHooks):
         for e in events:
             self.diag.on_event(e)
         n = sum(isinstance(e, StepRecord) for e in events)
+        if self.progress_file is not None and n and time.monotonic() - self._progress_written >= PROGRESS_FILE_SECONDS:
+            self._write_progress()
         if self.bar is not None and n:
             s = self.loop.stats
             self.bar.update(n)
@@ -321,6 +335,13 @@ class _RunHooks(BlockHooks):
                 f"eval {self.last_eval}",
                 refresh=False,
             )
+
+    def _write_progress(self) -> None:
+        self._progress_written = time.monotonic()
+        assert self.progress_file is not None
+        tmp = self.progress_file.with_name(self.progress_file.name + ".tmp")
+        tmp.write_text(json.dumps({"env_step": self.loop.stats.env_steps, "env_steps": self.env_steps_total}))
+        os.replace(tmp, self.progress_file)  # a reader on another process never sees half a file
 
     def log(self, env_step: int, stats: dict[str, float]) -> None:
         s_ = self.loop.stats

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable, Iterable
+from pathlib import Path
 from typing import Any
 
 from agsa.events import EpisodeEnded, SegmentFinished, StepRecord, TakeoverRequested, TakeoverWithdrawn
@@ -155,3 +156,43 @@ class Recorder:
             "ended_in_takeover": ev.ended_in_takeover,
             "env_step": self._last_step,
         })
+
+
+SIM_ID_BASE = 900_000
+"""Simulated participants get IDs P9xxxxx, above any lab's real numbering, and a note saying so."""
+
+
+def open_record(store: Any, condition: str, participant: str, seed: int, env_steps: int,
+                protocol_path: Path | None, author: str = "simulate") -> dict[str, Any]:
+    """A simulated participant, its session and its one block in ``store``; returns their ids.
+
+    ``main.py simulate`` records a run this way around its events; ``main.py benchmark`` records a
+    finished cell the same way, from its driver (no step events).
+    """
+    proto_name, proto_version, proto_sha, proto_text = "none", "", "", ""
+    if protocol_path is not None and protocol_path.exists():
+        from app.core.protocol import load_protocol
+
+        proto = load_protocol(protocol_path)
+        proto_name, proto_version, proto_sha, proto_text = proto.name, proto.model.study.version, proto.sha256, proto.text
+    number = store.next_participant_number()
+    pid = f"P{SIM_ID_BASE + number}"
+    store.add_participant(pid, number, proto_name, [condition])
+    store.add_note(f"simulated participant '{participant}', seed {seed} (main.py {author})",
+                   participant_id=pid, author=author)
+    sid = store.start_session(pid, proto_name, proto_version, proto_sha, proto_text, author, operator=author)
+    bid = store.start_block(sid, 0, "condition", condition, env_steps)
+    return {"participant_id": pid, "session_id": sid, "block_id": bid}
+
+
+def close_record(store: Any, ids: dict[str, Any], m: dict[str, Any], checkpoint: Path) -> None:
+    """The run's final evaluation and checkpoint on the block of ``open_record``; block and session completed."""
+    te = m["test"]
+    store.add_evaluation(ids["block_id"], {
+        "episodes": te["episodes"], "return_mean": te["episodic_return"], "return_std": te["episodic_return_std"],
+        "cost_mean": te["episodic_cost"], "cost_std": te["episodic_cost_std"], "success_rate": te["success_rate"],
+        "route_completion_mean": te["route_completion"], "metrics": m["train"],
+    })
+    store.add_checkpoint(ids["block_id"], m["env_steps"], checkpoint, [ids["session_id"]])
+    store.end_block(ids["block_id"], "completed", m["env_steps"])
+    store.end_session(ids["session_id"])

@@ -4,11 +4,16 @@
         --conditions agsa,pvp,rlif,ensemble-dagger,failure-prediction \\
         --participants expert-medium --seeds 0,1,2 --env-steps 20000 --out out/bench
 
-Every cell is one ``main.py simulate`` subprocess writing into ``OUT/cells/<cond>__<participant>__s<seed>/``;
-at most ``--jobs`` (default: the cores available) run at a time. The grid is resumable: a cell whose
-``metrics.json`` exists and parses is not rerun, so an interrupted benchmark continues where it
-stopped; with ``--checkpoint-every`` a cell that was interrupted mid-run resumes from its own
-``checkpoint.pt``. ``OUT/grid.json`` pins the settings every cell shares (protocol, env steps, evaluation, ``--set``);
+Every cell is one ``main.py simulate`` run, a Ray task in a fresh worker process, writing into
+``OUT/cells/<cond>__<participant>__s<seed>/`` (app/core/grid/ray_grid.py). Without ``--ray-address``
+(or ``RAY_ADDRESS``) a local Ray is started for the grid with ``--jobs`` cells at a time (default: the
+cores available); with one, the cells run on that cluster, and OUT must be a path every node sees.
+The grid is resumable: a cell whose ``metrics.json`` exists and parses is not rerun, so an
+interrupted benchmark continues where it stopped; with ``--checkpoint-every`` a cell that was
+interrupted mid-run resumes from its own ``checkpoint.pt``, and so does a cell whose worker died
+(retried up to ``--max-retries`` times). A cell that keeps failing is listed in table.md with its
+error; the others go on. The study database (``--db``, default OUT/study.sqlite) is written by this
+process only, one simulated participant per finished cell. ``OUT/grid.json`` pins the settings every cell shares (protocol, env steps, evaluation, ``--set``);
 rerunning into the same folder with different settings is refused rather than mixing results.
 
 Outputs, rewritten from all finished cells after every run:
@@ -28,9 +33,7 @@ from __future__ import annotations
 
 import argparse
 import logging
-import os
 import sys
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from agsa.errors import UserError
@@ -43,10 +46,11 @@ from app.core.grid.cells import (
     lock,
     parse_grid,
     pin_settings,
-    run_cell,
     simulate_command,
     unfinished,
 )
+from app.core.grid.config import GridConfig
+from app.core.grid.record import record_cells, unrecorded
 from app.core.grid.render import PAPER_TABLE4, write_outputs
 
 __all__ = ["PAPER_TABLE4", "Cell", "add_arguments", "aggregate", "load_curve", "load_metrics", "parse_grid", "run",
@@ -73,8 +77,21 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="env steps between cell checkpoints; an interrupted cell then resumes from its checkpoint.pt")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="AGSAConfig override passed to every cell's simulate, e.g. schedule.updates_per_step=0.5 (repeatable)")
-    p.add_argument("--jobs", type=cli_args.int_in(1, 256), default=None, help="parallel runs (default: the cores available)")
-    p.add_argument("--out", required=True, type=Path, help="output folder (resumable)")
+    d = GridConfig()
+    p.add_argument("--jobs", type=cli_args.int_in(1, 256), default=d.jobs,
+                   help="cells at a time on the local Ray started for the grid (default: the cores available)")
+    p.add_argument("--cpus-per-cell", type=cli_args.int_in(1, 256), default=d.cpus_per_cell,
+                   help=f"CPUs Ray reserves per cell, and its torch threads (default {d.cpus_per_cell})")
+    p.add_argument("--max-retries", type=cli_args.int_in(0, 100), default=d.max_retries,
+                   help=f"restarts of a cell whose worker died, each from its last checkpoint (default {d.max_retries})")
+    p.add_argument("--ray-address", default=d.ray_address,
+                   help="join this Ray cluster (default: $RAY_ADDRESS, else start a local Ray)")
+    p.add_argument("--ship-code", action="store_true",
+                   help="send the project folder to the cluster's nodes (Ray runtime_env working_dir)")
+    p.add_argument("--no-progress", action="store_true", help="no live progress display")
+    p.add_argument("--db", type=Path, default=None,
+                   help="study database the driver records finished cells in (default OUT/study.sqlite; 'none' to skip)")
+    p.add_argument("--out", required=True, type=Path, help="output folder (resumable; on a cluster, on shared storage)")
     p.add_argument("--dry-run", action="store_true", help="list the cells and their state, run nothing")
 
 
@@ -99,17 +116,30 @@ def run(args: argparse.Namespace) -> int:
     for c in todo:
         claim_out(out / "cells" / c.key, {**base, "condition": c.condition, "participant": c.participant,
                                            "seed": c.seed}, resuming=True)
-    jobs = max(1, min(args.jobs or os.cpu_count() or 1, len(todo) or 1))
-    failed: list[Cell] = []
-    with lock(out), ThreadPoolExecutor(max_workers=jobs) as pool:
-        for cell, ok, secs in pool.map(lambda c: run_cell(c, settings, out), todo):
-            status = "ok" if ok else "FAILED"
-            print(f"  {status:6s} {cell.key} ({secs:.0f} s)", flush=True)
-            if not ok:
-                failed.append(cell)
+    cfg = GridConfig(jobs=args.jobs, cpus_per_cell=args.cpus_per_cell, max_retries=args.max_retries,
+                     ray_address=args.ray_address, ship_code=args.ship_code, progress=not args.no_progress)
+    db = out / "study.sqlite" if args.db is None else (None if str(args.db).lower() == "none" else args.db)
+    protocol = Path(settings["protocol"])
+
+    def record(cells_done: list[Cell]) -> None:
+        if db is not None:
+            record_cells(db, out, cells_done, protocol)
+
+    from app.core.commands.simulate import run_argv
+    from app.core.grid.ray_grid import run_grid
+
+    with lock(out):
+        if db is not None:  # cells that finished while no driver was there to record them
+            record(unrecorded(out, cells, db))
+        result = run_grid(todo, settings, out, cfg, run_argv, on_finished=lambda c: record([c]))
     write_outputs(out, cells)
     print(f"wrote {out / 'table.md'}, {out / 'table.csv'}, {out / 'learning_curves.png'}")
-    if failed:
-        print(f"{len(failed)} cell(s) failed; see their log.txt: " + ", ".join(c.key for c in failed), file=sys.stderr)
+    if result.interrupted:
+        print("interrupted: the cells still running were stopped; run the same command again to resume them",
+              file=sys.stderr)
+        return 130
+    if result.failed:
+        print(f"{len(result.failed)} cell(s) failed (table.md lists them; their log.txt has the details): "
+              + ", ".join(c.key for c in result.failed), file=sys.stderr)
         return 1
     return 0

@@ -53,6 +53,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override an AGSAConfig field, e.g. options.eval_centred=true (repeatable; the old keys of agsa/config.py LEGACY_KEYS work too)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--progress-file", type=Path, default=None,
+                   help="JSON file rewritten about once a second with the env steps done (main.py benchmark watches it)")
+    p.add_argument("--torch-threads", type=cli_args.int_in(1, 256), default=None,
+                   help="threads torch may use (default 1; main.py benchmark: the CPUs reserved for the cell)")
     p.add_argument("--db", type=Path, default=None,
                    help="study database to record the run in (default OUT/study.sqlite; 'none' to skip)")
 
@@ -205,6 +209,8 @@ def run(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
         resume=args.resume,
         participant_alone_cache=args.participant_alone_cache,
+        progress_file=args.progress_file,
+        **({"torch_threads": args.torch_threads} if args.torch_threads else {}),
     )
     m = run_recorded(spec, db, args.protocol)
     te, pa = m["test"], m["participant_alone"]
@@ -222,54 +228,47 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-SIM_ID_BASE = 900_000
-"""Simulated participants get IDs P9xxxxx, above any lab's real numbering, and a note saying so."""
-
-
 def run_recorded(spec: Any, db: Path | None, protocol_path: Path | None) -> dict[str, Any]:
     """Run the simulation, recording its events in the study database (none: ``db`` is None)."""
     from agsa.runner import run_simulation
 
     if db is None:
         return run_simulation(spec)
-    from app.core.recorder import Recorder
+    from app.core.recorder import Recorder, close_record, open_record
     from app.core.storage import StudyStore
 
-    proto_name, proto_version, proto_sha, proto_text = "none", "", "", ""
-    if protocol_path is not None and protocol_path.exists():
-        from app.core.protocol import load_protocol
-
-        proto = load_protocol(protocol_path)
-        proto_name, proto_version, proto_sha, proto_text = proto.name, proto.model.study.version, proto.sha256, proto.text
     store = StudyStore(db)
     try:
-        number = store.next_participant_number()
-        pid = f"P{SIM_ID_BASE + number}"
-        store.add_participant(pid, number, proto_name, [spec.condition])
-        store.add_note(f"simulated participant '{spec.participant}', seed {spec.seed} (main.py simulate)",
-                       participant_id=pid, author="simulate")
-        sid = store.start_session(pid, proto_name, proto_version, proto_sha, proto_text, "simulate", operator="simulate")
-        bid = store.start_block(sid, 0, "condition", spec.condition, spec.env_steps)
-        recorder = Recorder(store, bid)
+        ids = open_record(store, spec.condition, spec.participant, spec.seed, spec.env_steps, protocol_path)
+        recorder = Recorder(store, ids["block_id"])
         try:
             m = run_simulation(spec, on_event=recorder.record)
         except BaseException:
             store.flush()
-            store.end_block(bid, "interrupted")
-            store.end_session(sid, "interrupted")
+            store.end_block(ids["block_id"], "interrupted")
+            store.end_session(ids["session_id"], "interrupted")
             raise
         store.flush()
-        te = m["test"]
-        store.add_evaluation(bid, {
-            "episodes": te["episodes"], "return_mean": te["episodic_return"], "return_std": te["episodic_return_std"],
-            "cost_mean": te["episodic_cost"], "cost_std": te["episodic_cost_std"], "success_rate": te["success_rate"],
-            "route_completion_mean": te["route_completion"], "metrics": m["train"],
-        })
-        store.add_checkpoint(bid, m["env_steps"], Path(spec.out_dir) / "checkpoint.pt", [sid])
-        store.end_block(bid, "completed", m["env_steps"])
-        store.end_session(sid)
-        m["database"] = {"path": str(db), "participant_id": pid, "session_id": sid, "block_id": bid}
+        close_record(store, ids, m, Path(spec.out_dir) / "checkpoint.pt")
+        m["database"] = {"path": str(db), **ids}
         (Path(spec.out_dir) / "metrics.json").write_text(json.dumps(m, indent=2) + "\n")
         return m
     finally:
         store.close()
+
+
+
+def run_argv(argv: list[str]) -> None:
+    """``main.py simulate ARGV`` in this process, with the command line's parser and checks.
+
+    A benchmark cell runs this in its Ray worker (app/core/grid/worker.py). Raises on failure.
+    """
+    parser = argparse.ArgumentParser(prog="main.py simulate")
+    add_arguments(parser)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # argparse's exit would end a Ray worker as if it had crashed (and be retried)
+        raise UserError(f"main.py simulate refused its arguments (exit {exc.code}); see the log above") from None
+    rc = run(args)
+    if rc:
+        raise RuntimeError(f"main.py simulate exited with {rc}")

@@ -1,6 +1,7 @@
-"""The grid's cells: what they are, whether they have finished, and running one as a subprocess.
+"""The grid's cells: what they are, whether they have finished, and the ``main.py simulate`` each one is.
 
-Every cell is one ``main.py simulate`` subprocess writing into ``OUT/cells/<cond>__<participant>__s<seed>/``.
+Every cell is one ``main.py simulate`` run writing into ``OUT/cells/<cond>__<participant>__s<seed>/``
+(run in a Ray worker process of its own: app/core/grid/ray_grid.py).
 A cell whose ``metrics.json`` exists and parses has finished and is not rerun; with
 ``--checkpoint-every`` a cell interrupted mid-run resumes from its own ``checkpoint.pt``.
 ``OUT/grid.json`` pins the settings every cell shares; ``OUT/benchmark.lock`` holds the PID of the
@@ -12,9 +13,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
 import sys
-import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -26,6 +25,12 @@ from app.core import cli_args
 from app.core.processes import pid_alive
 
 MAIN = Path(__file__).resolve().parents[3] / "main.py"
+PROGRESS_FILE = "progress.json"
+"""In a running cell's folder: its env steps so far (agsa/runner.py writes it, the grid display reads it)."""
+WORKER_FILE = "worker.json"
+"""In a cell's folder: pid, host and start time of the process running its current attempt."""
+FAILED_FILE = "failed.json"
+"""In a cell's folder: the error of its last attempt, when the grid gave up on it (shown in table.md)."""
 
 
 @dataclass(frozen=True)
@@ -164,10 +169,14 @@ def unfinished(out: Path, cells: list[Cell]) -> list[Cell]:
     return [c for c in cells if load_metrics(cell_dir(out, c)) is None]
 
 
-def simulate_command(cell: Cell, settings: dict[str, Any], cell_dir: Path) -> list[str]:
-    """The ``main.py simulate`` command line of one cell."""
-    cmd = [
-        sys.executable, str(MAIN), "simulate",
+def simulate_argv(cell: Cell, settings: dict[str, Any], cell_dir: Path) -> list[str]:
+    """The arguments of one cell's ``main.py simulate`` (after ``simulate``), decided when the cell starts.
+
+    Whether to ``--resume`` is read from the folder at that moment, so a cell retried after its
+    worker died continues from the checkpoint that worker left. The cell writes no study database
+    (``--db none``): the grid's driver records finished cells (app/core/grid/record.py).
+    """
+    argv = [
         "--protocol", settings["protocol"],
         "--condition", cell.condition,
         "--participant", cell.participant,
@@ -175,35 +184,35 @@ def simulate_command(cell: Cell, settings: dict[str, Any], cell_dir: Path) -> li
         "--env-steps", str(settings["env_steps"]),
         "--out", str(cell_dir),
         "--no-progress",
+        "--db", "none",
+        "--progress-file", str(cell_dir / PROGRESS_FILE),
         # The participant alone scores the same under every condition: once per participant x seed.
         "--participant-alone-cache", str(cell_dir.parent.parent / "participant_alone" / f"{cell.participant}__s{cell.seed}.json"),
     ]
     if settings["test_episodes"] is not None:
-        cmd += ["--test-episodes", str(settings["test_episodes"])]
+        argv += ["--test-episodes", str(settings["test_episodes"])]
     if settings["eval_every"] is not None:
-        cmd += ["--eval-every", str(settings["eval_every"])]
+        argv += ["--eval-every", str(settings["eval_every"])]
     if settings["eval_episodes"] is not None:
-        cmd += ["--eval-episodes", str(settings["eval_episodes"])]
+        argv += ["--eval-episodes", str(settings["eval_episodes"])]
     for item in settings.get("set", []):
-        cmd += ["--set", item]
+        argv += ["--set", item]
     if settings.get("checkpoint_every"):
-        cmd += ["--checkpoint-every", str(settings["checkpoint_every"])]
+        argv += ["--checkpoint-every", str(settings["checkpoint_every"])]
         # An interrupted cell continues from its last checkpoint instead of starting over.
         if (cell_dir / "checkpoint.pt").exists():
-            cmd += ["--resume", str(cell_dir / "checkpoint.pt")]
-    return cmd
+            argv += ["--resume", str(cell_dir / "checkpoint.pt")]
+    return argv
 
 
-def run_cell(cell: Cell, settings: dict[str, Any], out: Path) -> tuple[Cell, bool, float]:
-    """One simulate subprocess; its output goes to the cell's log.txt. Returns (cell, ok, seconds)."""
-    folder = cell_dir(out, cell)
-    folder.mkdir(parents=True, exist_ok=True)
-    env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1", PYTHONPATH=str(MAIN.parent))
-    cmd = simulate_command(cell, settings, folder)
-    t0 = time.monotonic()
-    with (folder / "log.txt").open("a") as fh:
-        fh.write(f"$ {' '.join(cmd)}\n")
-        fh.flush()
-        rc = subprocess.call(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env, cwd=MAIN.parent)
-    ok = rc == 0 and load_metrics(folder) is not None
-    return cell, ok, time.monotonic() - t0
+def simulate_command(cell: Cell, settings: dict[str, Any], cell_dir: Path) -> list[str]:
+    """The whole ``main.py simulate`` command line of one cell (to run it by hand, as its log.txt shows)."""
+    return [sys.executable, str(MAIN), "simulate", *simulate_argv(cell, settings, cell_dir)]
+
+
+def load_failure(cell_dir: Path) -> dict[str, Any] | None:
+    """Why the cell's last run failed (written by the driver), or None."""
+    try:
+        return json.loads((cell_dir / FAILED_FILE).read_text())
+    except (FileNotFoundError, json.JSONDecodeError):
+        return None

@@ -13,7 +13,7 @@ from typing import Any
 from agsa import table4
 from agsa.table4 import Stat, fmt_steps
 from app.core.grid.aggregate import aggregate, learning_curves
-from app.core.grid.cells import Cell, load_settings
+from app.core.grid.cells import Cell, cell_dir, load_failure, load_metrics, load_settings
 
 # Table 4 of the paper (MetaDrive, real participants, 20K steps, 3 seeds): printed beside our numbers.
 PAPER_TABLE4: dict[str, dict[str, str]] = {
@@ -39,7 +39,8 @@ def _cell(r: dict[str, Any], key: str, digits: int) -> str:
     return table4.fmt(Stat(r[key], r[key + "_std"], r["seeds"]), digits)
 
 
-def write_table_md(path: Path, rows: list[dict[str, Any]], settings: dict[str, Any] | None) -> None:
+def write_table_md(path: Path, rows: list[dict[str, Any]], settings: dict[str, Any] | None,
+                   failed: dict[str, str] | None = None) -> None:
     head = (
         "| Method | Participant | Seeds | Human involvement steps (rate) | Environment steps | Total safety cost "
         "| Test episodic return | Test episodic safety cost | Test success rate | Test route completion* |"
@@ -60,7 +61,7 @@ def write_table_md(path: Path, rows: list[dict[str, Any]], settings: dict[str, A
         )
     lines += ["", "*Not in the paper's Table 4: the fraction of the route driven, which separates methods "
               "whose success rate is the same."]
-    lines += _participant_alone(rows) + _claim(rows)
+    lines += _participant_alone(rows) + _claim(rows) + _failed(failed or {})
     paper = [c for c in dict.fromkeys(r["condition"] for r in rows) if c in PAPER_TABLE4]
     if paper:
         lines += ["", "## The paper's Table 4 (real participants, 20K steps, 3 seeds)", "",
@@ -70,6 +71,26 @@ def write_table_md(path: Path, rows: list[dict[str, Any]], settings: dict[str, A
             p = PAPER_TABLE4[c]
             lines.append(f"| {c} | {p['human']} | {p['env']} | {p['cost']} | {p['ret']} | {p['tcost']} | {p['succ']} |")
     path.write_text("\n".join(lines) + "\n")
+
+
+def _failed(failed: dict[str, str]) -> list[str]:
+    """Cells the grid gave up on (their rows above lack those seeds); rerunning the command tries them again."""
+    if not failed:
+        return []
+    out = ["", "## Failed cells", "", "Not in the rows above; the same command runs them again. "
+           "Details in each cell's log.txt.", "", "| Cell | Error |", "|---|---|"]
+    out += [f"| {key} | {err.replace('|', '/')} |" for key, err in failed.items()]
+    return out
+
+
+def failures(out: Path, cells: list[Cell]) -> dict[str, str]:
+    """{cell key: error} of the cells whose last attempt failed and that have not finished since."""
+    got = {}
+    for c in cells:
+        f = load_failure(cell_dir(out, c))
+        if f is not None and load_metrics(cell_dir(out, c)) is None:
+            got[c.key] = str(f.get("error", "?"))
+    return got
 
 
 def _participant_alone(rows: list[dict[str, Any]]) -> list[str]:
@@ -163,7 +184,7 @@ def write_learning_curves(path: Path, out: Path, cells: list[Cell]) -> None:
 def write_outputs(out: Path, cells: list[Cell]) -> list[dict[str, Any]]:
     """table.md, table.csv and learning_curves.png from every finished cell; returns the rows."""
     rows = aggregate(out, cells)
-    write_table_md(out / "table.md", rows, load_settings(out))
+    write_table_md(out / "table.md", rows, load_settings(out), failures(out, cells))
     write_table_csv(out / "table.csv", rows)
     write_learning_curves(out / "learning_curves.png", out, cells)
     return rows

@@ -1,0 +1,158 @@
+"""The grid's cells as Ray tasks: one code path for a laptop (a local Ray started here) and a cluster.
+
+- Without ``--ray-address`` / ``RAY_ADDRESS`` a local Ray instance is started for this grid with
+  ``jobs * cpus_per_cell`` CPUs and stopped at the end; with one, the driver joins that cluster and
+  Ray places the cells on its nodes. Nothing else differs.
+- A cell is one task (app/core/grid/worker.py) with ``num_cpus = cpus_per_cell`` (torch gets as
+  many threads) and ``max_calls = 1``: each cell, and each retry, runs in a fresh worker process.
+- Cells write their run folder under ``--out`` themselves, so on a cluster ``--out`` must be a path
+  every node sees (shared storage); the driver only reads it (progress, metrics) and records the
+  finished cells in the study database (app/core/grid/record.py).
+- A worker that dies (kill -9, out of memory, node lost) is a system failure: Ray starts the task
+  again up to ``max_retries`` times, and the cell resumes from its last checkpoint.pt. A cell that
+  still fails, or raises, is marked failed (its failed.json, shown in table.md) and the others go on.
+- Ctrl-C cancels the cells (their workers are killed; checkpoints stay) and stops the local Ray;
+  rerunning the command resumes them.
+
+This is the only module that imports Ray (the import-linter contracts keep it out of agsa/).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from app.core.grid.cells import FAILED_FILE, MAIN, WORKER_FILE, Cell, cell_dir
+from app.core.grid.config import GridConfig
+from app.core.grid.progress import GridProgress, read_steps
+
+ROOT = MAIN.parent
+SHIP_EXCLUDES = [".git", ".venv", "data", "out", "runs", "**/__pycache__", "*.sqlite", "*.pt"]
+"""Not sent to the nodes with ``ship_code``: the venv (installed there), results, caches."""
+
+
+@dataclass
+class GridResult:
+    """What one run of the grid did."""
+
+    finished: list[Cell] = field(default_factory=list)
+    failed: dict[Cell, str] = field(default_factory=dict)
+    """Cell -> its error (one line)."""
+    interrupted: bool = False
+    """Ctrl-C: the cells still running were cancelled and resume on the next run."""
+    cluster: str = ""
+    """Where the cells ran (local Ray with N CPUs, or the cluster's address)."""
+
+
+def _runtime_env(cfg: GridConfig) -> dict[str, Any]:
+    if cfg.ship_code:
+        # Ray uploads the folder and puts it first on the workers' sys.path (and makes it their cwd).
+        return {"working_dir": str(ROOT), "excludes": SHIP_EXCLUDES}
+    # The same checkout at the same path on every node (shared storage), as on this machine.
+    return {"env_vars": {"PYTHONPATH": str(ROOT)}}
+
+
+def start_ray(cfg: GridConfig, cells: int) -> str:
+    """Join the cluster of ``cfg`` or start a local Ray for this grid; returns a description."""
+    import ray
+
+    address = cfg.ray_address or os.environ.get("RAY_ADDRESS") or None
+    common: dict[str, Any] = {"runtime_env": _runtime_env(cfg), "log_to_driver": False,
+                              "configure_logging": False}
+    if address:
+        ray.init(address=address, **common)
+        return f"Ray cluster at {address} ({int(ray.cluster_resources().get('CPU', 0))} CPUs)"
+    jobs = max(1, min(cfg.jobs or os.cpu_count() or 1, cells))
+    # address="local": always a new instance owned by this grid, never one found running on the machine.
+    ray.init(address="local", num_cpus=jobs * cfg.cpus_per_cell, num_gpus=0, include_dashboard=False, **common)
+    return f"local Ray with {jobs * cfg.cpus_per_cell} CPUs ({jobs} cells at a time)"
+
+
+def _error_line(exc: BaseException) -> str:
+    """One line for table.md: the cell's own exception, or what happened to its worker."""
+    import ray.exceptions as rx
+
+    if isinstance(exc, rx.RayTaskError) and exc.cause is not None:
+        cause = exc.cause
+        return f"{type(cause).__name__}: {str(cause).strip().splitlines()[0] if str(cause).strip() else ''}"
+    first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+    return f"{type(exc).__name__}: {first}"
+
+
+def _running(out: Path, pending: dict[Any, Cell], since: float) -> dict[str, tuple[int, int] | None]:
+    """Cells whose worker has started in this run (its worker.json), with their env steps so far."""
+    running: dict[str, tuple[int, int] | None] = {}
+    for cell in pending.values():
+        folder = cell_dir(out, cell)
+        try:
+            started = json.loads((folder / WORKER_FILE).read_text())["started"]
+        except (FileNotFoundError, json.JSONDecodeError, KeyError):
+            continue
+        if started >= since:
+            running[cell.key] = read_steps(folder)
+    return running
+
+
+def run_grid(cells: list[Cell], settings: dict[str, Any], out: Path, cfg: GridConfig,
+             simulate: Callable[[list[str]], None], on_finished: Callable[[Cell], None] | None = None) -> GridResult:
+    """Run these (unfinished) cells on Ray until each has finished or failed, or Ctrl-C.
+
+    ``simulate(argv)`` runs ``main.py simulate`` in the worker (app.core.commands.simulate.run_argv);
+    ``on_finished(cell)`` is called in this (the driver) process as each cell finishes.
+    """
+    import ray
+
+    from app.core.grid.worker import run_cell
+
+    out = out.resolve()  # workers elsewhere (another cwd, another node) get an absolute path
+    result = GridResult()
+    if not cells:
+        return result
+    since = time.time()
+    result.cluster = start_ray(cfg, len(cells))
+    try:
+        task = ray.remote(num_cpus=cfg.cpus_per_cell, max_calls=1, max_retries=cfg.max_retries,
+                          retry_exceptions=False)(run_cell)
+        pending = {task.options(name=f"cell {c.key}").remote(c, settings, str(out), cfg.cpus_per_cell, simulate): c
+                   for c in cells}
+        display = GridProgress(len(cells), 0, enabled=cfg.progress)
+        display.note(f"benchmark: {len(cells)} cell(s) on {result.cluster}")
+        try:
+            while pending:
+                ready, _ = ray.wait(list(pending), num_returns=len(pending), timeout=cfg.poll_seconds)
+                for ref in ready:
+                    cell = pending.pop(ref)
+                    try:
+                        summary = ray.get(ref)
+                    except ray.exceptions.RayError as exc:
+                        result.failed[cell] = _error_line(exc)
+                        _write_failure(out, cell, result.failed[cell])
+                        display.note(f"  FAILED {cell.key}: {result.failed[cell]}", failed=True)
+                        continue
+                    (cell_dir(out, cell) / FAILED_FILE).unlink(missing_ok=True)
+                    result.finished.append(cell)
+                    if on_finished is not None:
+                        on_finished(cell)
+                    display.note(f"  ok     {cell.key} ({summary['seconds']:.0f} s)", done=True)
+                display.update(_running(out, pending, since))
+        except KeyboardInterrupt:
+            result.interrupted = True
+            # force=True kills the workers: a cell stops where it is and resumes from its checkpoint.
+            for ref in pending:
+                ray.cancel(ref, force=True, recursive=True)
+        finally:
+            display.close()
+    finally:
+        ray.shutdown()  # a local Ray started above stops with it; a cluster keeps running
+    return result
+
+
+def _write_failure(out: Path, cell: Cell, error: str) -> None:
+    path = cell_dir(out, cell) / FAILED_FILE
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps({"cell": cell.key, "error": error, "at": time.time()}, indent=2) + "\n")
