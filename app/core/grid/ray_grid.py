@@ -37,6 +37,19 @@ SHIP_EXCLUDES = [".git", ".venv", "data", "out", "runs", "**/__pycache__", "*.sq
 
 
 @dataclass
+class GridTimings:
+    """Where the driver's time went (benchmarks/bench_grid_ray.py reads it; epoch seconds per cell)."""
+
+    start_seconds: float = 0.0
+    """``ray.init``: starting the local Ray, or joining the cluster."""
+    stop_seconds: float = 0.0
+    """``ray.shutdown``."""
+    cells: dict[str, dict[str, float]] = field(default_factory=dict)
+    """Cell key -> submitted, worker_started (its last attempt), worker_seconds (in the worker), seen
+    (the driver has its result)."""
+
+
+@dataclass
 class GridResult:
     """What one run of the grid did."""
 
@@ -47,6 +60,7 @@ class GridResult:
     """Ctrl-C: the cells still running were cancelled and resume on the next run."""
     cluster: str = ""
     """Where the cells ran (local Ray with N CPUs, or the cluster's address)."""
+    timings: GridTimings = field(default_factory=GridTimings)
 
 
 def _runtime_env(cfg: GridConfig) -> dict[str, Any]:
@@ -113,18 +127,24 @@ def run_grid(cells: list[Cell], settings: dict[str, Any], out: Path, cfg: GridCo
     result = GridResult()
     if not cells:
         return result
-    since = time.time()
+    since = t0 = time.time()
     result.cluster = start_ray(cfg, len(cells))
+    timings = result.timings
+    timings.start_seconds = time.time() - t0
     try:
         task = ray.remote(num_cpus=cfg.cpus_per_cell, max_calls=1, max_retries=cfg.max_retries,
                           retry_exceptions=False)(run_cell)
         pending = {task.options(name=f"cell {c.key}").remote(c, settings, str(out), cfg.cpus_per_cell, simulate): c
                    for c in cells}
+        submitted = time.time()
+        for c in cells:
+            timings.cells[c.key] = {"submitted": submitted}
         display = GridProgress(len(cells), 0, enabled=cfg.progress)
         display.note(f"benchmark: {len(cells)} cell(s) on {result.cluster}")
         try:
             while pending:
-                ready, _ = ray.wait(list(pending), num_returns=len(pending), timeout=cfg.poll_seconds)
+                # The first result that comes, or the poll interval for the display, whichever is sooner.
+                ready, _ = ray.wait(list(pending), num_returns=1, timeout=cfg.poll_seconds)
                 for ref in ready:
                     cell = pending.pop(ref)
                     try:
@@ -134,6 +154,8 @@ def run_grid(cells: list[Cell], settings: dict[str, Any], out: Path, cfg: GridCo
                         _write_failure(out, cell, result.failed[cell])
                         display.note(f"  FAILED {cell.key}: {result.failed[cell]}", failed=True)
                         continue
+                    timings.cells[cell.key].update(seen=time.time(), worker_started=summary["started"],
+                                                   worker_seconds=summary["seconds"])
                     (cell_dir(out, cell) / FAILED_FILE).unlink(missing_ok=True)
                     result.finished.append(cell)
                     if on_finished is not None:
@@ -148,7 +170,9 @@ def run_grid(cells: list[Cell], settings: dict[str, Any], out: Path, cfg: GridCo
         finally:
             display.close()
     finally:
+        t1 = time.time()
         ray.shutdown()  # a local Ray started above stops with it; a cluster keeps running
+        timings.stop_seconds = time.time() - t1
     return result
 
 

@@ -12,10 +12,17 @@ next run.
 from __future__ import annotations
 
 import json
+import logging
 from pathlib import Path
 from typing import Any
 
 from app.core.grid.cells import Cell, cell_dir, load_metrics
+
+log = logging.getLogger("app.grid")
+
+TEST_KEYS = ("episodes", "episodic_return", "episodic_return_std", "episodic_cost", "episodic_cost_std",
+             "success_rate", "route_completion")
+"""The final evaluation's fields the database's evaluation row is made of (app.core.recorder.close_record)."""
 
 RECORD_FILE = "database.json"
 """In a finished cell's folder: the database, participant, session and block it was recorded as."""
@@ -51,6 +58,11 @@ def record_cells(db: Path, out: Path, cells: list[Cell], protocol: Path) -> list
             folder = cell_dir(out, c)
             m = load_metrics(folder)
             if m is None:
+                continue
+            missing = [k for k in ("condition", "participant", "seed", "env_steps", "train") if k not in m]
+            missing += [f"test.{k}" for k in TEST_KEYS if k not in m.get("test", {})]
+            if missing:  # not written by simulate (by hand, or an old version): it is in the table, not the database
+                log.warning("%s: metrics.json lacks %s; not recorded in %s", c.key, ", ".join(missing), db)
                 continue
             # metrics.json names the registry's method (a protocol's own condition runs one of them).
             ids = open_record(store, m["condition"], m["participant"], m["seed"], m["env_steps"], protocol,
