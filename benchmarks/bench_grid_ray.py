@@ -1,9 +1,9 @@
 """The comparison grid through Ray against the pool it replaced: wall time and Ray's overhead per cell.
 
-    PYTHONPATH=. .venv/bin/python benchmarks/bench_grid_ray.py [--env-steps 300] [--jobs 2] [--out DIR]
+    PYTHONPATH=. .venv/bin/python benchmarks/bench_grid_ray.py [--env-steps 300] [--jobs 2] [--rounds 2] [--out DIR]
 
-The same 4 cells (agsa, pvp x seeds 0, 1; short episodes, horizon 40; one test episode) run twice
-in this one process, in turn:
+The same 4 cells (agsa, pvp x seeds 0, 1; short episodes, horizon 40; one test episode) run through
+both executors in this one process, ``--rounds`` times each in ABBA order (ray, pool, pool, ray):
 
 - **ray**: ``run_grid`` (app/core/grid/ray_grid.py), what ``main.py benchmark`` runs: a local Ray
   started for the grid with ``--jobs`` CPUs, a task per cell in a fresh worker process;
@@ -21,7 +21,7 @@ everything else a slot spends on a cell is the executor's overhead:
 - pool: process start, imports and exit (subprocess wall - run wall).
 
 Not a test: the figures go into BENCHMARKS.md. The machine's other load counts in both paths alike
-only if it stays steady during the run; the order (ray first) is printed with the numbers.
+only as far as the ABBA order evens out its drift; the order is printed with the numbers.
 """
 
 from __future__ import annotations
@@ -90,60 +90,90 @@ def run_walls(out: Path) -> dict[str, float]:
     return {c.key: float(load_metrics(cell_dir(out, c))["wall_seconds"]) for c in CELLS}
 
 
+def measure_ray(out: Path, settings: dict, jobs: int) -> dict:
+    t0 = time.monotonic()
+    res = run_grid(CELLS, settings, out, GridConfig(jobs=jobs, progress=False), run_argv)
+    wall = time.monotonic() - t0
+    if res.failed or len(res.finished) != len(CELLS):
+        raise RuntimeError(f"ray grid: {res.failed}")
+    runs = run_walls(out)
+    t = res.timings.cells
+    first_wave = sorted(t, key=lambda k: t[k]["worker_started"])[:jobs]
+    return {
+        "path": "ray", "wall_s": wall, "run_wall_s": mean(runs.values()),
+        "slot_s_outside_run_per_cell": (wall * jobs - sum(runs.values())) / len(CELLS),
+        "init_s": res.timings.start_seconds, "shutdown_s": res.timings.stop_seconds,
+        "sched_and_worker_start_s": mean(t[k]["worker_started"] - t[k]["submitted"] for k in first_wave),
+        "worker_setup_s": mean(t[k]["worker_seconds"] - runs[k] for k in t),
+        "result_back_s": mean(t[k]["seen"] - (t[k]["worker_started"] + t[k]["worker_seconds"]) for k in t),
+    }
+
+
+def measure_pool(out: Path, settings: dict, jobs: int) -> dict:
+    t0 = time.monotonic()
+    cells = old_pool(out, settings, jobs)
+    wall = time.monotonic() - t0
+    runs = run_walls(out)
+    return {"path": "pool", "wall_s": wall, "run_wall_s": mean(runs.values()),
+            "slot_s_outside_run_per_cell": (wall * jobs - sum(runs.values())) / len(CELLS),
+            "process_start_imports_exit_s": mean(cells[k] - runs[k] for k in cells)}
+
+
+def summarise(rounds: list[dict], a: argparse.Namespace) -> dict:
+    ray = [r for r in rounds if r["path"] == "ray"]
+    pool = [r for r in rounds if r["path"] == "pool"]
+
+    def avg(rs: list[dict], key: str) -> float:
+        return round(mean(r[key] for r in rs), 2)
+
+    per_cell_ray = avg(ray, "sched_and_worker_start_s") + avg(ray, "worker_setup_s") + avg(ray, "result_back_s")
+    per_grid_ray = avg(ray, "init_s") + avg(ray, "shutdown_s")
+    report = {
+        "cells": len(CELLS), "env_steps": a.env_steps, "jobs": a.jobs, "rounds": a.rounds,
+        "order": " ".join(r["path"] for r in rounds),
+        "wall_s": {"ray": avg(ray, "wall_s"), "pool": avg(pool, "wall_s")},
+        "ratio_ray_over_pool": round(avg(ray, "wall_s") / avg(pool, "wall_s"), 3),
+        "run_wall_s": {"ray": avg(ray, "run_wall_s"), "pool": avg(pool, "run_wall_s")},
+        "slot_s_outside_run_per_cell": {"ray": avg(ray, "slot_s_outside_run_per_cell"),
+                                        "pool": avg(pool, "slot_s_outside_run_per_cell")},
+        "ray_init_s": avg(ray, "init_s"), "ray_shutdown_s": avg(ray, "shutdown_s"),
+        "ray_sched_and_worker_start_s": avg(ray, "sched_and_worker_start_s"),
+        "ray_worker_setup_s": avg(ray, "worker_setup_s"), "ray_result_back_s": avg(ray, "result_back_s"),
+        "ray_per_cell_fixed_s": round(per_cell_ray, 2),
+        "pool_per_cell_fixed_s": avg(pool, "process_start_imports_exit_s"),
+    }
+    # Projection, not a measurement: the fixed costs measured above over a longer run, with the
+    # grid's fixed cost (init + shutdown) shared by the cells one slot runs (4 cells / jobs here).
+    cells_per_slot = len(CELLS) / a.jobs
+    for minutes in (5, 20):
+        run_s = 60.0 * minutes
+        report[f"projected_ray_fixed_share_{minutes}min_pct"] = round(
+            100 * (per_cell_ray + per_grid_ray / cells_per_slot) / run_s, 2)
+        report[f"projected_ray_minus_pool_{minutes}min_pct"] = round(
+            100 * (per_cell_ray - report["pool_per_cell_fixed_s"] + per_grid_ray / cells_per_slot) / run_s, 2)
+    return report
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--env-steps", type=int, default=300)
     ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--rounds", type=int, default=2, help="pairs of grids, in ABBA order")
     ap.add_argument("--out", type=Path, default=None, help="keep the run folders here (default: a temp folder)")
     a = ap.parse_args()
     base = a.out or Path(tempfile.mkdtemp(prefix="bench_grid_"))
     base.mkdir(parents=True, exist_ok=True)
     settings = settings_for(tiny_protocol(base), a.env_steps)
 
-    ray_out = base / "ray"
-    prepare(ray_out, settings)
-    t0 = time.monotonic()
-    res = run_grid(CELLS, settings, ray_out, GridConfig(jobs=a.jobs, progress=False), run_argv)
-    ray_wall = time.monotonic() - t0
-    assert not res.failed and len(res.finished) == len(CELLS), res.failed
-
-    pool_out = base / "pool"
-    prepare(pool_out, settings)
-    t0 = time.monotonic()
-    pool_cells = old_pool(pool_out, settings, a.jobs)
-    pool_wall = time.monotonic() - t0
-
-    ray_runs, pool_runs = run_walls(ray_out), run_walls(pool_out)
-    t = res.timings
-    first_wave = [k for k, v in sorted(t.cells.items(), key=lambda kv: kv[1]["worker_started"])][: a.jobs]
-    sched = [t.cells[k]["worker_started"] - t.cells[k]["submitted"] for k in first_wave]
-    setup = [t.cells[k]["worker_seconds"] - ray_runs[k] for k in t.cells]
-    back = [t.cells[k]["seen"] - (t.cells[k]["worker_started"] + t.cells[k]["worker_seconds"]) for k in t.cells]
-    pool_over = [pool_cells[k] - pool_runs[k] for k in pool_cells]
-    slot = {name: (wall * a.jobs - sum(runs.values())) / len(CELLS)
-            for name, wall, runs in (("ray", ray_wall, ray_runs), ("pool", pool_wall, pool_runs))}
-    per_cell_ray = mean(sched) + mean(setup) + mean(back)
-    per_grid_ray = t.start_seconds + t.stop_seconds
-    extra_per_cell = per_cell_ray - mean(pool_over)
-    report = {
-        "cells": len(CELLS), "env_steps": a.env_steps, "jobs": a.jobs, "order": "ray, then pool",
-        "ray_wall_s": round(ray_wall, 2), "pool_wall_s": round(pool_wall, 2), "ratio_ray_over_pool": round(ray_wall / pool_wall, 3),
-        "run_wall_mean_s": {"ray": round(mean(ray_runs.values()), 2), "pool": round(mean(pool_runs.values()), 2)},
-        "ray_init_s": round(t.start_seconds, 2), "ray_shutdown_s": round(t.stop_seconds, 2),
-        "ray_sched_and_worker_start_s": round(mean(sched), 2), "ray_worker_setup_s": round(mean(setup), 2),
-        "ray_result_back_s": round(mean(back), 2), "ray_per_cell_overhead_s": round(per_cell_ray, 2),
-        "pool_per_cell_overhead_s": round(mean(pool_over), 2),
-        "slot_seconds_not_in_run_per_cell": {k: round(v, 2) for k, v in slot.items()},
-    }
-    # Projection, not a measurement: the fixed costs measured above, over a 5-minute run, with the
-    # grid's fixed cost (init + shutdown) shared by the cells of one slot (4 cells / jobs here).
-    for minutes in (5, 20):
-        run_s = 60.0 * minutes
-        cells_per_slot = len(CELLS) / a.jobs
-        ray_share = (per_cell_ray + per_grid_ray / cells_per_slot) / run_s
-        report[f"projected_ray_overhead_{minutes}min_cells_pct"] = round(100 * ray_share, 2)
-        report[f"projected_ray_minus_pool_{minutes}min_cells_pct"] = round(
-            100 * (extra_per_cell + per_grid_ray / cells_per_slot) / run_s, 2)
+    # ABBA order (ray, pool, pool, ray, ...): a drift in the machine's other load falls on both alike.
+    rounds = []
+    for i in range(a.rounds):
+        for name in (("ray", "pool") if i % 2 == 0 else ("pool", "ray")):
+            out = base / f"{name}{i}"
+            prepare(out, settings)
+            rounds.append(measure_ray(out, settings, a.jobs) if name == "ray" else measure_pool(out, settings, a.jobs))
+            print(json.dumps(rounds[-1]), flush=True)
+    report = summarise(rounds, a)
     print(json.dumps(report, indent=2))
     (base / "bench_grid_ray.json").write_text(json.dumps(report, indent=2) + "\n")
     print(f"run folders and bench_grid_ray.json in {base}")

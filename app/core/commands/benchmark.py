@@ -129,7 +129,12 @@ def run(args: argparse.Namespace) -> int:
     from app.core.grid.ray_grid import run_grid
 
     with lock(out):
-        if db is not None:  # cells that finished while no driver was there to record them
+        if db is not None:
+            # Created (or its schema upgraded, which logs) before the progress display draws; and the
+            # cells that finished while no driver was there to record them.
+            from app.core.storage import StudyStore
+
+            StudyStore(db).close()
             record(unrecorded(out, cells, db))
         result = run_grid(todo, settings, out, cfg, run_argv, on_finished=lambda c: record([c]))
     write_outputs(out, cells)
