@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import sqlite3
 import sys
 from pathlib import Path
 
@@ -122,8 +123,13 @@ def run(args: argparse.Namespace) -> int:
     protocol = Path(settings["protocol"])
 
     def record(cells_done: list[Cell]) -> None:
-        if db is not None:
+        if db is None:
+            return
+        try:
             record_cells(db, out, cells_done, protocol)
+        except (sqlite3.Error, OSError) as exc:
+            # The cell's folder is the result; an unrecorded cell is recorded by the next run.
+            log.error("could not record %s in %s: %s", ", ".join(c.key for c in cells_done), db, exc)
 
     from app.core.commands.simulate import run_argv
     from app.core.grid.ray_grid import run_grid
