@@ -29,6 +29,10 @@ def read_steps(folder: Path) -> tuple[int, int] | None:
         return None
 
 
+STARTING = "{desc}: starting (worker up, simulator loading) {elapsed}"
+"""A running cell's line before its first progress.json."""
+
+
 class GridProgress:
     """Draws the grid's state; the driver calls ``update`` every poll and ``note`` per finished cell."""
 
@@ -37,7 +41,7 @@ class GridProgress:
         self.total, self.done, self.failed = total, done, 0
         self._bars: dict[str, Any] = {}
         self._main = tqdm(total=total, initial=done, desc="cells", unit="cell", position=0, disable=not self.live,
-                          dynamic_ncols=True, bar_format="{desc}: {n_fmt}/{total_fmt} done |{bar}| {postfix}")
+                          dynamic_ncols=True, bar_format="{desc} |{bar}| {n_fmt}/{total_fmt} done{postfix}")
         self._refresh_main(0)
 
     def _refresh_main(self, running: int) -> None:
@@ -56,10 +60,12 @@ class GridProgress:
                 pos = next(i for i in range(1, len(self._bars) + 2) if i not in used and -i not in used)
                 # initial = the steps the cell already had (a resumed cell): the rate counts this run only.
                 bar = tqdm(total=steps[1] if steps else None, initial=steps[0] if steps else 0, desc=key,
-                           unit="step", position=pos, leave=False, disable=not self.live, dynamic_ncols=True)
+                           unit="step", position=pos, leave=False, disable=not self.live, dynamic_ncols=True,
+                           bar_format=None if steps else STARTING)
                 self._bars[key] = bar
             if steps is not None:
                 if bar.total is None:  # first report of a cell that was starting: start its clock now
+                    bar.bar_format = None
                     bar.reset(total=steps[1])
                     bar.initial = steps[0]
                 bar.n = steps[0]

@@ -171,3 +171,36 @@ def _kill_after_checkpoint(cell: Path, proc: subprocess.Popen) -> int:
             return pid
         time.sleep(0.1)
     raise AssertionError(f"no checkpoint in {cell} before the grid ended (rc {proc.poll()})")
+
+
+@pytest.mark.slow
+def test_ctrl_c_stops_the_grid_cleanly_and_the_same_command_resumes_it(clean_grid):
+    """SIGINT to the driver's process group (what Ctrl-C in a terminal sends) after the first checkpoint."""
+    protocol, clean, _ = clean_grid
+    out = clean.parent / "interrupted"
+    cell = out / "cells" / "pvp__expert-medium__s0"
+    ray_tmp = tempfile.mkdtemp(prefix="rg", dir="/tmp")
+    proc = subprocess.Popen(_cmd(protocol, out, "pvp"), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env=_env(ray_tmp), cwd=ROOT, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 300
+        while not (cell / "checkpoint.pt").exists() and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert proc.poll() is None, "the cell finished before it could be interrupted"
+        os.killpg(proc.pid, signal.SIGINT)
+        stdout, _ = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 130 and "run the same command again to resume" in stdout, stdout
+    assert not (cell / "metrics.json").exists()
+    _assert_nothing_left(ray_tmp)
+    r = subprocess.run(_cmd(protocol, out, "pvp"), capture_output=True, text=True, env=_env(ray_tmp), cwd=ROOT,
+                       timeout=600)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "--resume" in (cell / "log.txt").read_text().split("$ main.py simulate")[2]
+    ref = clean / "cells" / "pvp__expert-medium__s0"
+    assert _comparable(json.loads((cell / "metrics.json").read_text())) == \
+        _comparable(json.loads((ref / "metrics.json").read_text()))
+    _assert_nothing_left(ray_tmp)
