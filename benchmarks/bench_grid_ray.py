@@ -18,7 +18,10 @@ everything else a slot spends on a cell is the executor's overhead:
   earlier cell holds the slot), the worker's imports and set-up (worker running -> run started),
   and the result's way back (run ended -> driver has it); plus once per grid: ``ray.init`` and
   ``ray.shutdown``;
-- pool: process start, imports and exit (subprocess wall - run wall).
+- pool: process start, imports and exit (subprocess wall - run wall). A Ray worker's exit comes
+  after its result is back, overlapping the next worker's start: not on Ray's per-cell path, so the
+  two per-cell figures are not like for like. The slot time outside the runs per cell
+  ((grid wall x jobs - sum of run walls) / cells) is, and the projection uses it.
 
 Not a test: the figures go into BENCHMARKS.md. The machine's other load counts in both paths alike
 only as far as the ABBA order evens out its drift; the order is printed with the numbers.
@@ -128,6 +131,7 @@ def summarise(rounds: list[dict], a: argparse.Namespace) -> dict:
 
     per_cell_ray = avg(ray, "sched_and_worker_start_s") + avg(ray, "worker_setup_s") + avg(ray, "result_back_s")
     per_grid_ray = avg(ray, "init_s") + avg(ray, "shutdown_s")
+    cells_per_slot = len(CELLS) / a.jobs
     report = {
         "cells": len(CELLS), "env_steps": a.env_steps, "jobs": a.jobs, "rounds": a.rounds,
         "order": " ".join(r["path"] for r in rounds),
@@ -142,15 +146,24 @@ def summarise(rounds: list[dict], a: argparse.Namespace) -> dict:
         "ray_per_cell_fixed_s": round(per_cell_ray, 2),
         "pool_per_cell_fixed_s": avg(pool, "process_start_imports_exit_s"),
     }
-    # Projection, not a measurement: the fixed costs measured above over a longer run, with the
-    # grid's fixed cost (init + shutdown) shared by the cells one slot runs (4 cells / jobs here).
-    cells_per_slot = len(CELLS) / a.jobs
+    # Each grid beside the other executor's next to it (ABBA: rounds i and i+1 share a neighbour):
+    # the spread of these ratios shows how much the machine's other load moved.
+    paths = [r["path"] for r in rounds]
+    report["ratio_per_adjacent_pair"] = [
+        round(rounds[i]["wall_s"] / rounds[i + 1]["wall_s"] if paths[i] == "ray" else rounds[i + 1]["wall_s"] / rounds[i]["wall_s"], 3)
+        for i in range(len(rounds) - 1) if paths[i] != paths[i + 1]]
+    # Projection, not a measurement: a slot's time outside the runs per cell (process start, imports,
+    # scheduling, exit, and for Ray its init and shutdown shared by the 2 cells a slot runs here),
+    # measured on these short cells, over a run of 5 or 20 minutes.
+    slot = report["slot_s_outside_run_per_cell"]
     for minutes in (5, 20):
         run_s = 60.0 * minutes
-        report[f"projected_ray_fixed_share_{minutes}min_pct"] = round(
-            100 * (per_cell_ray + per_grid_ray / cells_per_slot) / run_s, 2)
-        report[f"projected_ray_minus_pool_{minutes}min_pct"] = round(
-            100 * (per_cell_ray - report["pool_per_cell_fixed_s"] + per_grid_ray / cells_per_slot) / run_s, 2)
+        report[f"projected_{minutes}min"] = {
+            "ray_outside_run_pct": round(100 * slot["ray"] / run_s, 2),
+            "pool_outside_run_pct": round(100 * slot["pool"] / run_s, 2),
+            "ray_minus_pool_pct": round(100 * (slot["ray"] - slot["pool"]) / run_s, 2),
+            "ray_init_and_shutdown_pct_per_cell_of_this_grid": round(100 * per_grid_ray / cells_per_slot / run_s, 2),
+        }
     return report
 
 
@@ -159,6 +172,7 @@ def main() -> None:
     ap.add_argument("--env-steps", type=int, default=300)
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--rounds", type=int, default=2, help="pairs of grids, in ABBA order")
+    ap.add_argument("--only", choices=("ray", "pool"), default=None, help="one executor only (its raw rows)")
     ap.add_argument("--out", type=Path, default=None, help="keep the run folders here (default: a temp folder)")
     a = ap.parse_args()
     base = a.out or Path(tempfile.mkdtemp(prefix="bench_grid_"))
@@ -168,11 +182,13 @@ def main() -> None:
     # ABBA order (ray, pool, pool, ray, ...): a drift in the machine's other load falls on both alike.
     rounds = []
     for i in range(a.rounds):
-        for name in (("ray", "pool") if i % 2 == 0 else ("pool", "ray")):
+        for name in (a.only,) if a.only else (("ray", "pool") if i % 2 == 0 else ("pool", "ray")):
             out = base / f"{name}{i}"
             prepare(out, settings)
             rounds.append(measure_ray(out, settings, a.jobs) if name == "ray" else measure_pool(out, settings, a.jobs))
             print(json.dumps(rounds[-1]), flush=True)
+    if a.only:
+        return
     report = summarise(rounds, a)
     print(json.dumps(report, indent=2))
     (base / "bench_grid_ray.json").write_text(json.dumps(report, indent=2) + "\n")

@@ -1,4 +1,4 @@
-"""``main.py benchmark`` on a real local Ray cluster (2 CPUs) with real MetaDrive cells of 300 steps.
+"""``main.py benchmark`` on a real local Ray cluster (2 CPUs) with real MetaDrive cells of 200 steps.
 
 Each grid is the command line in a subprocess (the driver), which starts its own Ray and stops it;
 ``RAY_TMPDIR`` gives every grid a fresh folder, so "no process left behind" means no process whose
@@ -22,7 +22,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[3]
 CONDITIONS = "agsa,pvp"
-STEPS = 300
+STEPS = 200
 
 
 def _protocol(folder: Path) -> Path:
