@@ -99,7 +99,10 @@ def _error_line(exc: BaseException) -> str:
 
 
 def _running(out: Path, pending: dict[Any, Cell], since: float) -> dict[str, tuple[int, int] | None]:
-    """Cells whose worker has started in this run (its worker.json), with their env steps so far."""
+    """Cells whose worker has started in this run (its worker.json), with their env steps so far.
+
+    ``since`` is the driver's clock and ``started`` the worker's: on a cluster, nodes whose clocks
+    run behind the driver's show their cells late (keep the nodes on NTP)."""
     running: dict[str, tuple[int, int] | None] = {}
     for cell in pending.values():
         folder = cell_dir(out, cell)
@@ -128,52 +131,58 @@ def run_grid(cells: list[Cell], settings: dict[str, Any], out: Path, cfg: GridCo
     if not cells:
         return result
     since = t0 = time.time()
-    result.cluster = start_ray(cfg, len(cells))
     timings = result.timings
-    timings.start_seconds = time.time() - t0
+    pending: dict[Any, Cell] = {}
+    display: GridProgress | None = None
     try:
+        result.cluster = start_ray(cfg, len(cells))
+        timings.start_seconds = time.time() - t0
         task = ray.remote(num_cpus=cfg.cpus_per_cell, max_calls=1, max_retries=cfg.max_retries,
                           retry_exceptions=False)(run_cell)
-        pending = {task.options(name=f"cell {c.key}").remote(c, settings, str(out), cfg.cpus_per_cell, simulate): c
-                   for c in cells}
-        submitted = time.time()
         for c in cells:
-            timings.cells[c.key] = {"submitted": submitted}
+            pending[task.options(name=f"cell {c.key}").remote(c, settings, str(out), cfg.cpus_per_cell, simulate)] = c
+            timings.cells[c.key] = {"submitted": time.time()}
         display = GridProgress(len(cells), 0, enabled=cfg.progress)
         display.note(f"benchmark: {len(cells)} cell(s) on {result.cluster}")
-        try:
-            while pending:
-                # The first result that comes, or the poll interval for the display, whichever is sooner.
-                ready, _ = ray.wait(list(pending), num_returns=1, timeout=cfg.poll_seconds)
-                for ref in ready:
-                    cell = pending.pop(ref)
-                    try:
-                        summary = ray.get(ref)
-                    except ray.exceptions.RayError as exc:
-                        result.failed[cell] = _error_line(exc)
-                        _write_failure(out, cell, result.failed[cell])
-                        display.note(f"  FAILED {cell.key}: {result.failed[cell]}", failed=True)
-                        continue
-                    timings.cells[cell.key].update(seen=time.time(), worker_started=summary["started"],
-                                                   worker_seconds=summary["seconds"])
-                    (cell_dir(out, cell) / FAILED_FILE).unlink(missing_ok=True)
-                    result.finished.append(cell)
-                    if on_finished is not None:
-                        on_finished(cell)
-                    display.note(f"  ok     {cell.key} ({summary['seconds']:.0f} s)", done=True)
-                display.update(_running(out, pending, since))
-        except KeyboardInterrupt:
-            result.interrupted = True
-            # force=True kills the workers: a cell stops where it is and resumes from its checkpoint.
-            for ref in pending:
-                ray.cancel(ref, force=True, recursive=True)
-        finally:
-            display.close()
+        while pending:
+            # The first result that comes, or the poll interval for the display, whichever is sooner.
+            ready, _ = ray.wait(list(pending), num_returns=1, timeout=cfg.poll_seconds)
+            for ref in ready:
+                _collect(ref, pending.pop(ref), out, result, display, on_finished)
+            display.update(_running(out, pending, since))
+    except KeyboardInterrupt:
+        result.interrupted = True
+        # force=True kills the workers: a cell stops where it is and resumes from its checkpoint.
+        for ref in pending:
+            ray.cancel(ref, force=True, recursive=True)
     finally:
+        if display is not None:
+            display.close()
         t1 = time.time()
         ray.shutdown()  # a local Ray started above stops with it; a cluster keeps running
         timings.stop_seconds = time.time() - t1
     return result
+
+
+def _collect(ref: Any, cell: Cell, out: Path, result: GridResult, display: GridProgress,
+             on_finished: Callable[[Cell], None] | None) -> None:
+    """One task that ended: the cell finished, or failed for good (Ray has done its retries)."""
+    import ray
+
+    try:
+        summary = ray.get(ref)
+    except ray.exceptions.RayError as exc:
+        result.failed[cell] = _error_line(exc)
+        _write_failure(out, cell, result.failed[cell])
+        display.note(f"  FAILED {cell.key}: {result.failed[cell]}", failed=True)
+        return
+    result.timings.cells[cell.key].update(seen=time.time(), worker_started=summary["started"],
+                                          worker_seconds=summary["seconds"])
+    (cell_dir(out, cell) / FAILED_FILE).unlink(missing_ok=True)
+    result.finished.append(cell)
+    if on_finished is not None:
+        on_finished(cell)
+    display.note(f"  ok     {cell.key} ({summary['seconds']:.0f} s)", done=True)
 
 
 def _write_failure(out: Path, cell: Cell, error: str) -> None:

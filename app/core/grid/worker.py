@@ -28,8 +28,9 @@ def run_cell(cell: Cell, settings: dict[str, Any], out: str, torch_threads: int,
     """Run one cell to its metrics.json; returns a short summary for the driver.
 
     ``simulate`` is ``main.py simulate`` in-process (app.core.commands.simulate.run_argv; passed in,
-    as the grid sits below the commands). Everything the cell prints (ours and the simulator's C++ logging) goes to the cell's log.txt, so
-    the driver's terminal holds only the grid's display. Raises if the cell did not finish.
+    as the grid sits below the commands). Everything the cell prints (ours and the simulator's C++
+    logging) goes to the cell's log.txt, so the driver's terminal holds only the grid's display.
+    Raises if the cell did not finish.
     """
     folder = cell_dir(Path(out), cell)
     folder.mkdir(parents=True, exist_ok=True)
