@@ -2,7 +2,8 @@
 
 Each grid is the command line in a subprocess (the driver), which starts its own Ray and stops it;
 ``RAY_TMPDIR`` gives every grid a fresh folder, so "no process left behind" means no process whose
-command line names that folder. About two minutes on 2 shared cores.
+command line names that folder. About 2.5 minutes in all on 2 cores shared with a load of ~15
+(the clean grid 43 s, the fault grid 60 s, Ctrl-C and its resume 48 s).
 """
 
 from __future__ import annotations
