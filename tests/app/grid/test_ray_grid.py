@@ -11,12 +11,15 @@ from __future__ import annotations
 import csv
 import json
 import os
+import shutil
 import signal
 import sqlite3
 import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
@@ -38,6 +41,22 @@ def _cmd(protocol: Path, out: Path, conditions: str = CONDITIONS) -> list[str]:
     return [sys.executable, str(ROOT / "main.py"), "benchmark", "--protocol", str(protocol), "--conditions", conditions,
             "--seeds", "0", "--env-steps", str(STEPS), "--test-episodes", "1", "--eval-every", "100",
             "--eval-episodes", "1", "--checkpoint-every", "100", "--jobs", "2", "--out", str(out)]
+
+
+@contextmanager
+def _ray_tmp() -> Iterator[str]:
+    """A fresh, short RAY_TMPDIR (Ray's socket paths must fit 107 bytes), removed afterwards."""
+    path = tempfile.mkdtemp(prefix="rg", dir="/tmp")
+    try:
+        yield path
+    finally:
+        shutil.rmtree(path, ignore_errors=True)
+
+
+@pytest.fixture
+def ray_tmp() -> Iterator[str]:
+    with _ray_tmp() as path:
+        yield path
 
 
 def _env(ray_tmp: str) -> dict[str, str]:
@@ -82,10 +101,11 @@ def clean_grid(tmp_path_factory):
     folder = tmp_path_factory.mktemp("grid")
     protocol = _protocol(folder)
     out = folder / "clean"
-    ray_tmp = tempfile.mkdtemp(prefix="rg", dir="/tmp")  # short: Ray's socket paths must fit 107 bytes
-    r = subprocess.run(_cmd(protocol, out), capture_output=True, text=True, env=_env(ray_tmp), cwd=ROOT, timeout=600)
-    assert r.returncode == 0, r.stdout + r.stderr
-    _assert_nothing_left(ray_tmp)
+    with _ray_tmp() as ray_tmp:
+        r = subprocess.run(_cmd(protocol, out), capture_output=True, text=True, env=_env(ray_tmp), cwd=ROOT,
+                           timeout=600)
+        assert r.returncode == 0, r.stdout + r.stderr
+        _assert_nothing_left(ray_tmp)
     return protocol, out, r.stdout
 
 
@@ -109,18 +129,19 @@ def test_grid_on_local_ray_writes_the_table_and_a_rerun_skips_its_cells(clean_gr
         assert db.execute("SELECT COUNT(*) FROM participants").fetchone()[0] == 2
 
     before = {p: p.stat().st_mtime_ns for p in (out / "cells").glob("*/metrics.json")}
-    ray_tmp = tempfile.mkdtemp(prefix="rg", dir="/tmp")
-    r = subprocess.run(_cmd(protocol, out), capture_output=True, text=True, env=_env(ray_tmp), cwd=ROOT, timeout=300)
+    with _ray_tmp() as ray_tmp:
+        r = subprocess.run(_cmd(protocol, out), capture_output=True, text=True, env=_env(ray_tmp), cwd=ROOT,
+                           timeout=300)
+        _assert_nothing_left(ray_tmp)
     assert r.returncode == 0, r.stdout + r.stderr
     assert "2 cells, 2 already finished, 0 to run" in r.stdout
     assert {p: p.stat().st_mtime_ns for p in before} == before
     with sqlite3.connect(out / "study.sqlite") as db:  # recorded once
         assert db.execute("SELECT COUNT(*) FROM participants").fetchone()[0] == 2
-    _assert_nothing_left(ray_tmp)
 
 
 @pytest.mark.slow
-def test_killed_worker_resumes_from_its_checkpoint_and_a_failing_cell_is_reported(clean_grid):
+def test_killed_worker_resumes_from_its_checkpoint_and_a_failing_cell_is_reported(clean_grid, ray_tmp):
     """kill -9 the agsa cell's worker after its first checkpoint; a third cell (bc) fails at once."""
     protocol, clean, _ = clean_grid
     out = clean.parent / "faulty"
@@ -129,7 +150,6 @@ def test_killed_worker_resumes_from_its_checkpoint_and_a_failing_cell_is_reporte
     (bad / "checkpoint.pt").write_bytes(b"not a checkpoint")  # its resume raises in the worker
     (bad / "run.json").write_text(json.dumps({"condition": "bc", "participant": "expert-medium", "seed": 0,
                                               "protocol_sha256": _sha(protocol), "app": "main.py simulate"}))
-    ray_tmp = tempfile.mkdtemp(prefix="rg", dir="/tmp")
     proc = subprocess.Popen(_cmd(protocol, out, "agsa,pvp,bc"), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True, env=_env(ray_tmp), cwd=ROOT)
     cell = out / "cells" / "agsa__expert-medium__s0"
@@ -175,12 +195,11 @@ def _kill_after_checkpoint(cell: Path, proc: subprocess.Popen) -> int:
 
 
 @pytest.mark.slow
-def test_ctrl_c_stops_the_grid_cleanly_and_the_same_command_resumes_it(clean_grid):
+def test_ctrl_c_stops_the_grid_cleanly_and_the_same_command_resumes_it(clean_grid, ray_tmp):
     """SIGINT to the driver's process group (what Ctrl-C in a terminal sends) after the first checkpoint."""
     protocol, clean, _ = clean_grid
     out = clean.parent / "interrupted"
     cell = out / "cells" / "pvp__expert-medium__s0"
-    ray_tmp = tempfile.mkdtemp(prefix="rg", dir="/tmp")
     proc = subprocess.Popen(_cmd(protocol, out, "pvp"), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             env=_env(ray_tmp), cwd=ROOT, start_new_session=True)
     try:
