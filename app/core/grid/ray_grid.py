@@ -71,6 +71,19 @@ def _runtime_env(cfg: GridConfig) -> dict[str, Any]:
     return {"env_vars": {"PYTHONPATH": str(ROOT)}}
 
 
+def worker_settings(settings: dict[str, Any], cfg: GridConfig) -> dict[str, Any]:
+    """grid.json's settings as the workers read them.
+
+    With ``ship_code`` the workers run in Ray's copy of the project (their cwd), so a protocol inside
+    the project is passed relative to it; any other path (a protocol elsewhere, ``--out``) must be
+    one every node sees.
+    """
+    protocol = Path(settings["protocol"])
+    if cfg.ship_code and protocol.is_relative_to(ROOT):
+        return {**settings, "protocol": str(protocol.relative_to(ROOT))}
+    return settings
+
+
 def start_ray(cfg: GridConfig, cells: int) -> str:
     """Join the cluster of ``cfg`` or start a local Ray for this grid; returns a description."""
     import ray
@@ -139,8 +152,9 @@ def run_grid(cells: list[Cell], settings: dict[str, Any], out: Path, cfg: GridCo
         timings.start_seconds = time.time() - t0
         task = ray.remote(num_cpus=cfg.cpus_per_cell, max_calls=1, max_retries=cfg.max_retries,
                           retry_exceptions=False)(run_cell)
+        shipped = worker_settings(settings, cfg)
         for c in cells:
-            pending[task.options(name=f"cell {c.key}").remote(c, settings, str(out), cfg.cpus_per_cell, simulate)] = c
+            pending[task.options(name=f"cell {c.key}").remote(c, shipped, str(out), cfg.cpus_per_cell, simulate)] = c
             timings.cells[c.key] = {"submitted": time.time()}
         display = GridProgress(len(cells), 0, enabled=cfg.progress)
         display.note(f"benchmark: {len(cells)} cell(s) on {result.cluster}")
