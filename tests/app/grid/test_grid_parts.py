@@ -86,3 +86,13 @@ def test_the_display_counts_cells_without_a_terminal(capsys):
     shown.close()
     assert (shown.done, shown.failed) == (2, 1)
     assert "FAILED agsa__expert-medium__s0: boom" in capsys.readouterr().out
+
+
+def test_shipped_code_reads_a_protocol_inside_the_project_from_its_copy():
+    from app.core.grid.ray_grid import ROOT, worker_settings
+
+    inside = {**SETTINGS, "protocol": str(ROOT / "study_protocols" / "pilot.toml")}
+    assert worker_settings(inside, GridConfig(ship_code=True))["protocol"] == "study_protocols/pilot.toml"
+    assert worker_settings(inside, GridConfig())["protocol"] == inside["protocol"]  # same checkout everywhere
+    outside = {**SETTINGS, "protocol": "/shared/p.toml"}
+    assert worker_settings(outside, GridConfig(ship_code=True))["protocol"] == "/shared/p.toml"
