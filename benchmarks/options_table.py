@@ -31,10 +31,11 @@ def _mean(rows: list[dict[str, str]], key: str) -> float:
 
 def row(run: Path, last: int) -> str:
     m = json.loads((run / "metrics.json").read_text())
-    log = list(csv.DictReader((run / "train_log.csv").open()))
+    # A run resumed from a checkpoint appends the windows after it again: the later row of a step wins
+    # (the rows the interrupted process wrote past its last checkpoint were redone bit for bit).
+    log = {int(r["env_step"]): r for r in csv.DictReader((run / "train_log.csv").open())}
     end = int(m["env_steps"])
-    # Windows of the run's own last `last` steps (a resumed run's log holds each window once).
-    tail = [r for r in log if end - last < int(r["env_step"]) <= end]
+    tail = [r for step, r in sorted(log.items()) if end - last < step <= end]
     tr, te = m["train"], m["test"]
     cells = [
         run.name,
