@@ -130,7 +130,7 @@ def test_benchmark_resumes_and_runs_only_unfinished_cells(tmp_path):
     cmd = [sys.executable, str(ROOT / "main.py"), "benchmark", "--protocol", str(protocol), "--conditions", "bc",
            "--seeds", "0,1,2", "--env-steps", "60", "--test-episodes", "1", "--out", str(out)]
     env = {"PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1", "PATH": "/usr/bin:/bin"}
-    r = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=ROOT, timeout=300)
+    r = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=ROOT, timeout=900)  # a hang guard: Ray starts a local cluster for the cell
     assert r.returncode == 0, r.stdout + r.stderr
     assert "3 cells, 2 already finished, 1 to run" in r.stdout
     new = out / "cells" / "bc__expert-medium__s0"
