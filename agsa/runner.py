@@ -268,6 +268,7 @@ def run_simulation(
             "truly_needed_rate": s.truths_yes / s.truths if s.truths else None,
             "learner_penalised_share": s.learner_penalised / s.learner_transitions if s.learner_transitions else None,
             "agent_failures": s.agent_failures,
+            "stagnations": s.stagnations,  # option stagnation_as_failure (counted in agent_failures too)
             "buffer_sizes": {k: len(b) for k, b in trainer.buffers.named().items()},
         },
         "test": final.as_dict(),
