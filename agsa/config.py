@@ -37,14 +37,23 @@ class MapBlock:
 
 @dataclass(frozen=True)
 class EnvConfig:
-    """MetaDrive settings shared by the training and the held-out test maps."""
+    """The environment: MetaDrive (the app's, the default) or a Gymnasium MuJoCo task (paper §4.1).
 
+    For ``kind = "mujoco"`` the map blocks are blocks of reset seeds (the initial-state noise of
+    ``env.reset(seed=...)``): training episodes draw from ``train_maps``, the learner alone is
+    evaluated on ``test_maps`` in order, as on MetaDrive; traffic and accident settings are unused.
+    """
+
+    kind: Literal["metadrive", "mujoco"] = "metadrive"
+    """Which simulator: MetaDrive's SafeMetaDriveEnv, or the Gymnasium MuJoCo task ``gym_id``."""
+    gym_id: str = "Hopper-v5"
+    """Gymnasium id of the MuJoCo task (kind = "mujoco" only; Table 1: Hopper, Walker2d, HalfCheetah)."""
     train_maps: MapBlock = field(default_factory=lambda: MapBlock(100, 50, traffic_density=0.06))
     """Training map block (PVP/HACO convention: seeds 100-149)."""
     test_maps: MapBlock = field(default_factory=lambda: MapBlock(1000, 50, traffic_density=0.05))
     """Held-out test map block (seeds 1000-1049), disjoint from the training maps."""
     horizon: int = 1000
-    """Maximum control steps per episode (SafeMetaDriveEnv default)."""
+    """Maximum control steps per episode (SafeMetaDriveEnv default; also Gymnasium's MuJoCo time limit)."""
     frame_size: tuple[int, int] = (400, 400)
     """Top-down frame size in pixels for the simulation view."""
     control_dt: float = 0.1
@@ -53,6 +62,8 @@ class EnvConfig:
     """Use the 3-D chase view when MetaDrive's assets are installed."""
 
     def __post_init__(self) -> None:
+        if self.kind not in ("metadrive", "mujoco"):
+            raise ConfigError(f"environment kind must be 'metadrive' or 'mujoco', got {self.kind!r}")
         for name in ("train_maps", "test_maps"):
             block = getattr(self, name)
             if block.num_scenarios < 1:

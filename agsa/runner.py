@@ -30,7 +30,7 @@ from agsa import table4
 from agsa.block import TRAIN_LOG_EVERY, BlockHooks, BlockRunner, BlockSchedule
 from agsa.checkpoint import load_checkpoint, save_checkpoint
 from agsa.conditions import get_condition
-from agsa.config import AGSAConfig, EnvConfig, RunConfig
+from agsa.config import AGSAConfig, ConfigError, EnvConfig, RunConfig
 from agsa.diagnostics import WINDOW_FIELDS, RunDiagnostics, plot_diagnostics
 from agsa.evaluation import EvalSummary, evaluate_participant, evaluate_policy
 from agsa.events import Event, StepRecord
@@ -71,6 +71,7 @@ CURVE_FIELDS = [
     "test_episodic_cost",
     "test_success_rate",
     "test_route_completion",
+    "test_normalized_return",
 ]
 
 
@@ -130,9 +131,9 @@ def run_simulation(
     t_start = time.perf_counter()
 
     if env is None:
-        from agsa.sim.env import DrivingEnv
+        from agsa.sim import make_env
 
-        env = DrivingEnv(spec.env_cfg, split="train", seed=spec.seed)
+        env = make_env(spec.env_cfg, split="train", seed=spec.seed)
 
     def new_participant(seed: int) -> Any:
         if participant_factory is not None:
@@ -140,6 +141,7 @@ def run_simulation(
         return make_participant(spec.participant, seed=seed)
 
     participant = new_participant(spec.seed)
+    _check_participant_env(participant, env)
     trainer = Trainer(env.obs_dim, env.act_dim, cfg, condition, spec.seed)
     agents = trainer.make_agents(spec.seed)
     loop = InteractionLoop(env, agents, trainer.buffers, cfg, participant, condition)
@@ -158,6 +160,11 @@ def run_simulation(
         env.use_split("train")
         clock.evaluation += time.perf_counter() - t0
         return summary
+
+    def normalized(episode_return: float) -> float | str:
+        """D4RL-normalised return where the env defines it (MuJoCo, Table 1's unit), else empty."""
+        score = getattr(env, "normalized_score", None)
+        return score(episode_return) if score is not None else ""
 
     def curve_row(summary: EvalSummary) -> dict[str, Any]:
         """Append the evaluation at the current env step; one row per env step.
@@ -181,6 +188,7 @@ def run_simulation(
             "test_episodic_cost": summary.episodic_cost,
             "test_success_rate": summary.success_rate,
             "test_route_completion": summary.route_completion,
+            "test_normalized_return": normalized(summary.episodic_return),
         }
         curve.append(row)
         return row
@@ -251,8 +259,8 @@ def run_simulation(
             "agent_failures": s.agent_failures,
             "buffer_sizes": {k: len(b) for k, b in trainer.buffers.named().items()},
         },
-        "test": final.as_dict(),
-        "participant_alone": alone,
+        "test": _with_normalized(final.as_dict(), env),
+        "participant_alone": _with_normalized(alone, env),
         "throughput": {
             "train_wall_seconds": round(clock.train, 2),
             "eval_wall_seconds": round(clock.evaluation, 2),
@@ -329,6 +337,33 @@ class _RunHooks(BlockHooks):
         })
         self.fh.flush()
         self.diag.write_takeovers(self.out / "takeovers.csv", append=True)
+
+
+def _with_normalized(summary: dict[str, Any], env: Any) -> dict[str, Any]:
+    """An evaluation summary with its D4RL-normalised return and std where the env defines them (MuJoCo).
+
+    The normalisation is affine, so the mean of the normalised returns is the normalised mean and the
+    std scales by 100 / (expert - random)."""
+    score = getattr(env, "normalized_score", None)
+    if score is None:
+        return summary
+    mean = score(summary["episodic_return"])
+    scale = score(1.0) - score(0.0)
+    return {**summary, "normalized_return": mean, "normalized_return_std": summary["episodic_return_std"] * scale}
+
+
+def _check_participant_env(participant: Any, env: Any) -> None:
+    """A participant made for one task (its expert's ``env_id``) refuses to run on another."""
+    wanted = getattr(participant, "env_id", None)
+    have = getattr(env, "gym_id", None)
+    if wanted is not None and wanted != have:
+        raise ConfigError(
+            f"participant {participant.name!r} is an expert for {wanted}, but the environment is "
+            f"{have or 'MetaDrive'}; choose a protocol with [environment] kind = \"mujoco\", gym_id = \"{wanted}\""
+        )
+    if wanted is None and have is not None and not getattr(participant, "interactive", False):
+        raise ConfigError(f"participant {participant.name!r} drives MetaDrive, but the environment is {have}; "
+                          "choose a participant for that task (agsa/participants/mujoco_profiles.toml)")
 
 
 def _participant_alone(spec: SimulationSpec, run: RunConfig, score: Callable[[], EvalSummary]) -> dict[str, Any]:

@@ -21,7 +21,7 @@ import numpy as np
 import torch
 
 from agsa.config import BaselineConfig, LearnerConfig
-from agsa.learners.td3 import TD3
+from agsa.learners import build_learner
 
 
 def rlif_rewards(controllers: Sequence[str]) -> np.ndarray:
@@ -35,14 +35,17 @@ def rlif_rewards(controllers: Sequence[str]) -> np.ndarray:
 
 
 class RLIFLearner:
-    """Training side: TD3 on the agent's transitions (r in {-1, 0}) and the participant's (r = 0)."""
+    """Training side: off-policy RL (``LearnerConfig.algo``) on the agent's transitions (r in {-1, 0})
+    and the participant's (r = 0)."""
 
     def __init__(
         self, obs_dim: int, act_dim: int, cfg: LearnerConfig, bcfg: BaselineConfig, generator: torch.Generator
     ) -> None:
         self.cfg = cfg
         self.train_on_human = bcfg.rlif_train_on_human
-        self.td3 = TD3(obs_dim, act_dim, cfg, generator)
+        # TD3 for MetaDrive, SAC for MuJoCo (paper §4.1: "we use SAC to train both agents"): the
+        # learner the condition's LearnerConfig names, so it matches the acting policy it publishes to.
+        self.rl = build_learner(obs_dim, act_dim, cfg, generator)
 
     def sample(self, buffers: Any, rng: np.random.Generator) -> tuple[torch.Tensor, ...] | None:
         """(obs, actions, rewards, next_obs, dones) uniformly over the transitions RLIF trains on."""
@@ -64,16 +67,16 @@ class RLIFLearner:
 
     def update_from_buffers(self, buffers: Any, reward_model: Any, rng: np.random.Generator) -> dict[str, float]:
         batch = self.sample(buffers, rng)
-        return {} if batch is None else self.td3.update(*batch)
+        return {} if batch is None else self.rl.update(*batch)
 
     def update(self, *batch: torch.Tensor) -> dict[str, float]:
-        return self.td3.update(*batch)
+        return self.rl.update(*batch)
 
     def publish(self) -> dict[str, Any]:
-        return self.td3.publish()
+        return self.rl.publish()
 
     def state_dict(self) -> dict[str, Any]:
-        return self.td3.state_dict()
+        return self.rl.state_dict()
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.td3.load_state_dict(state)
+        self.rl.load_state_dict(state)

@@ -27,6 +27,7 @@ import tomllib
 from collections import deque
 from dataclasses import dataclass, fields
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -195,7 +196,26 @@ class SimulatedParticipant:
         return self.takeover_needed(ctx)
 
 
-def make_participant(spec: str, seed: int = 0) -> SimulatedParticipant:
-    """Build a simulated participant from 'expert-medium' or 'sim:expert-medium'."""
+def participant_names() -> list[str]:
+    """Every simulated participant profile: the driving ones (profiles.toml) and the MuJoCo experts."""
+    from agsa.participants.mujoco import load_mujoco_profiles
+
+    return sorted(load_profiles()) + sorted(load_mujoco_profiles())
+
+
+def check_participant(spec: str) -> None:
+    """ConfigError naming the known profiles if `spec` is none of them (fail fast, before a run starts)."""
+    if spec.removeprefix("sim:") not in participant_names():
+        raise ConfigError(f"unknown participant profile '{spec}'; known: {', '.join(participant_names())}")
+
+
+def make_participant(spec: str, seed: int = 0) -> Any:
+    """Build a simulated participant from 'expert-medium' or 'sim:expert-medium' (MetaDrive's PPO expert),
+    or a MuJoCo expert profile such as 'hopper-medium' (agsa/participants/mujoco_profiles.toml)."""
+    from agsa.participants.mujoco import MujocoParticipant, load_mujoco_profiles
+
     name = spec.removeprefix("sim:")
+    mujoco = load_mujoco_profiles()
+    if name in mujoco:
+        return MujocoParticipant(mujoco[name], seed=seed)
     return SimulatedParticipant(load_profile(name), seed=seed)

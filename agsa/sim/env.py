@@ -15,7 +15,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from agsa.config import EnvConfig, MapBlock
+from agsa.config import ConfigError, EnvConfig, MapBlock
 from agsa.sim.assets import ensure_no_asset_download
 
 Split = Literal["train", "test"]
@@ -29,16 +29,17 @@ class StepResult:
     """One control step of the simulator, in the terms the paper reports (Table 4)."""
 
     obs: np.ndarray
-    """Lidar state observation, shape (259,), float32."""
+    """State observation, float32: MetaDrive's lidar state (259,), or the MuJoCo task's state vector."""
     reward: float
-    """MetaDrive's environment reward; never shown to the learners (reward-free setting)."""
+    """The environment's reward; never shown to the learners (reward-free setting)."""
     cost: float
-    """Safety cost of this step: 1 for a crash or leaving the road, else 0."""
+    """Safety cost of this step: 1 for a crash or leaving the road, else 0 (always 0 on MuJoCo: no cost)."""
     terminated: bool
     truncated: bool
     success: bool
-    """The vehicle arrived at its destination."""
+    """The vehicle arrived at its destination (MuJoCo: the episode reached the time limit without falling)."""
     route_completion: float
+    """MetaDrive's route completion; NaN on MuJoCo (there is no route)."""
     crash: bool
     out_of_road: bool
     info: dict[str, Any]
@@ -53,6 +54,14 @@ class StepResult:
     @property
     def done(self) -> bool:
         return self.terminated or self.truncated
+
+
+def episode_seed(block: MapBlock, split: Split, rng: np.random.Generator, test_cursor: int) -> tuple[int, int]:
+    """(next episode's seed, new test cursor): a seeded random seed of the training block, the test
+    block in order (so every evaluation sees the same episodes). Shared by every env adapter."""
+    if split == "train":
+        return int(rng.integers(block.start_seed, block.start_seed + block.num_scenarios)), test_cursor
+    return block.start_seed + test_cursor % block.num_scenarios, test_cursor + 1
 
 
 def canonical_physics(env: Any) -> None:
@@ -82,6 +91,10 @@ class DrivingEnv:
     """SafeMetaDriveEnv on a training or test map block, physics-only unless 3-D assets exist."""
 
     def __init__(self, cfg: EnvConfig, split: Split = "train", seed: int = 0) -> None:
+        if cfg.kind != "metadrive":
+            # The app and the session drive MetaDrive only; a MuJoCo protocol runs headless (make_env).
+            raise ConfigError(f"DrivingEnv runs MetaDrive; this environment is of kind {cfg.kind!r} "
+                              "(MuJoCo protocols run headless with `main.py simulate`)")
         self.cfg = cfg
         self.has_3d = ensure_no_asset_download() and cfg.use_3d_if_available
         self._rng = np.random.default_rng(seed)
@@ -153,11 +166,7 @@ class DrivingEnv:
     # -- episodes ---------------------------------------------------------------------
     def next_seed(self) -> int:
         """Training maps: a seeded random map of the block. Test maps: the block in order."""
-        block = self._block(self.split)
-        if self.split == "train":
-            return int(self._rng.integers(block.start_seed, block.start_seed + block.num_scenarios))
-        seed = block.start_seed + self._test_cursor % block.num_scenarios
-        self._test_cursor += 1
+        seed, self._test_cursor = episode_seed(self._block(self.split), self.split, self._rng, self._test_cursor)
         return seed
 
     def reset(self, map_seed: int | None = None) -> np.ndarray:

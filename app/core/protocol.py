@@ -156,6 +156,11 @@ class MapsSection(_Model):
 class EnvironmentSection(_Model):
     """The simulator and the timing of control."""
 
+    kind: Literal["metadrive", "mujoco"] = EnvConfig().kind
+    """metadrive (the app's simulator) or mujoco: a Gymnasium MuJoCo task for headless simulated studies
+    (paper §4.1); its map blocks are blocks of reset seeds (agsa/config.py EnvConfig)."""
+    gym_id: str = EnvConfig().gym_id
+    """kind = "mujoco": the Gymnasium task id (e.g. Hopper-v5)."""
     train_maps: MapsSection
     test_maps: MapsSection
     horizon: Annotated[int, Field(ge=10, le=100_000)] = EnvConfig().horizon
@@ -379,8 +384,8 @@ class Protocol:
 
     def env_config(self) -> EnvConfig:
         e = self.model.environment
-        return EnvConfig(train_maps=e.train_maps.block(), test_maps=e.test_maps.block(), horizon=e.horizon,
-                         control_dt=EnvConfig().control_dt)
+        return EnvConfig(kind=e.kind, gym_id=e.gym_id, train_maps=e.train_maps.block(), test_maps=e.test_maps.block(),
+                         horizon=e.horizon, control_dt=EnvConfig().control_dt)
 
     def agsa_config(self, condition_name: str) -> AGSAConfig:
         return self.condition(condition_name).agsa_config()

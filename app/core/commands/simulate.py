@@ -163,12 +163,12 @@ def claim_out(out: Path, ident: dict[str, Any], resuming: bool = False) -> str:
 
 def run(args: argparse.Namespace) -> int:
     from agsa.config import with_overrides
-    from agsa.participants import load_profile
+    from agsa.participants.simulated import check_participant
     from agsa.runner import SimulationSpec
 
     if args.env_steps < 1:
         raise UserError(f"--env-steps must be at least 1, got {args.env_steps}")
-    load_profile(args.participant.removeprefix("sim:"))  # fail fast on an unknown profile
+    check_participant(args.participant)  # fail fast on an unknown profile
     method, cfg, env_cfg = resolve_configs(args.protocol, args.condition)
     if args.set:
         cfg = with_overrides(cfg, parse_sets(args.set))
