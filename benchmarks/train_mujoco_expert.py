@@ -77,6 +77,9 @@ def main() -> None:
     ap.add_argument("--learning-starts", type=int, default=5000, help="uniform random actions before SAC acts")
     ap.add_argument("--eval-every", type=int, default=5000)
     ap.add_argument("--eval-episodes", type=int, default=5)
+    ap.add_argument("--hidden", default="128,128",
+                    help="actor and critic widths; (128, 128) halves the update cost of Table 7's (256, 256) on the "
+                    "shared CPU and keeps the files small (the expert is the proxy human, not the learner)")
     ap.add_argument("--out", type=Path, required=True)
     args = ap.parse_args()
     command = "PYTHONPATH=. .venv/bin/python benchmarks/train_mujoco_expert.py " + shlex.join(sys.argv[1:])
@@ -88,9 +91,10 @@ def main() -> None:
     family = task_family(args.env).lower()
     env = gym.make(args.env)
     obs_dim, act_dim = env.observation_space.shape[0], env.action_space.shape[0]
-    # Table 7's common settings (batch 256, lr 3e-4, weight decay 1e-3, (256, 256), tau, gamma) are
-    # LearnerConfig's defaults; only the warm-up and the replay size are the usual MuJoCo SAC ones.
-    cfg = LearnerConfig(algo="sac", learning_starts=args.learning_starts, buffer_size=args.total_steps)
+    # Table 7's common settings (batch 256, lr 3e-4, weight decay 1e-3, tau, gamma) are LearnerConfig's
+    # defaults; the warm-up and the replay size are the usual MuJoCo SAC ones, the widths are --hidden.
+    hidden = tuple(int(w) for w in args.hidden.split(","))
+    cfg = LearnerConfig(algo="sac", learning_starts=args.learning_starts, buffer_size=args.total_steps, hidden=hidden)
     gen = torch.Generator().manual_seed(args.seed)
     torch.manual_seed(args.seed)
     rng = np.random.default_rng(args.seed)
