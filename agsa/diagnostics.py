@@ -13,7 +13,8 @@ Window figures:
 - ``window_penalised_share``: share of the D_l transitions written with r_pi = -1;
 - ``mean_stretch``: mean length (agent steps) of the learner's stretches of control that ended in
   the window (a stretch ends at a takeover or an episode's end);
-- ``learner_speed`` (m/s) and ``learner_progress`` (route completion gained per 100 agent steps);
+- ``learner_speed`` (m/s; MuJoCo: forward velocity) and ``learner_progress`` (route completion gained per
+  100 agent steps; empty where the env has no route);
 - ``agent_failures``: agent-controlled steps with a crash or leaving the road;
 - ``gate_gap_mean`` / ``gate_gap_std`` / ``gate_gap_positive``: Q_g(s,1) - Q_g(s,0) over the agent
   steps (mean, std, share > 0);
@@ -66,6 +67,7 @@ class _Window:
     speed_sum: float = 0.0
     speed_n: int = 0
     progress: float = 0.0
+    progress_steps: int = 0
     failures: int = 0
     gaps: list[float] = field(default_factory=list)
     tendency_sum: float = 0.0
@@ -97,8 +99,10 @@ class RunDiagnostics:
                 if e.speed == e.speed:  # not NaN
                     w.speed_sum += e.speed
                     w.speed_n += 1
-                if self._last_rc is not None:
+                if self._last_rc is not None and e.route_completion == e.route_completion:
+                    # NaN where the env has no route (MuJoCo): no progress figure rather than a false 0.
                     w.progress += max(0.0, e.route_completion - self._last_rc)
+                    w.progress_steps += 1
                 w.failures += int(e.failure)
                 gap = e.gate_q1 - e.gate_q0
                 if gap == gap:
@@ -154,7 +158,7 @@ class RunDiagnostics:
             "window_penalised_share": _ratio(pen_neg, pen_written),
             "mean_stretch": sum(w.stretches) / len(w.stretches) if w.stretches else math.nan,
             "learner_speed": _ratio(w.speed_sum, w.speed_n),
-            "learner_progress": _ratio(100.0 * w.progress, w.agent_steps),
+            "learner_progress": _ratio(100.0 * w.progress, w.progress_steps),
             "agent_failures": w.failures,
             "gate_gap_mean": mean_gap,
             "gate_gap_std": std_gap,

@@ -215,6 +215,9 @@ def run(args: argparse.Namespace) -> int:
     )
     print(f"Table 4 row ({te['episodes']} test episodes): {table4.run_summary(row)}")
     print(f"participant alone: success {pa['success_rate']:.2f}, return {pa['episodic_return']:.1f}")
+    if "normalized_return" in te:  # MuJoCo: Table 1's unit
+        print(f"D4RL-normalised return: learner alone {te['normalized_return']:.2f} ± {te['normalized_return_std']:.2f}, "
+              f"participant alone {pa['normalized_return']:.2f} ± {pa['normalized_return_std']:.2f}")
     print(f"results in {args.out}/ (metrics.json, learning_curve.csv, train_log.csv, checkpoint.pt)")
     if "database" in m:
         d = m["database"]

@@ -1,0 +1,157 @@
+"""Table 1's shape (Hopper) from finished `main.py simulate` runs, beside the paper's numbers.
+
+    PYTHONPATH=. .venv/bin/python benchmarks/hopper_table1.py --out docs/results/hopper-s0 runs/hopper-*-s0
+
+Reads each run folder's metrics.json, learning_curve.csv and train_log.csv and writes, into --out:
+- table.md: the learner alone's final D4RL-normalised return per (expert level, condition), our value
+  beside Table 1's (mean ± std over 4 seeds there; here over the seeds run, or over the final
+  evaluation's test episodes when there is one seed, which the table says), with the env steps,
+  human steps and attention of each run;
+- curves.png: normalised return of the learner alone over env steps and over human steps, and the
+  gate's attention (participant steps / env steps per train_log window) over env steps;
+- per run, its metrics.json, learning_curve.csv, train_log.csv, takeovers.csv and diagnostics.png
+  (not the checkpoint).
+Only measured numbers: a cell without a run stays empty. Not a test.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import shutil
+from collections import defaultdict
+from pathlib import Path
+
+PAPER_HOPPER: dict[str, dict[str, tuple[float, float]]] = {
+    # Table 1, Hopper: (mean, std over 4 seeds) of the D4RL-normalised return.
+    "low": {"dagger": (19.54, 2.14), "ensemble-dagger": (11.91, 6.43), "failure-prediction": (33.27, 7.36),
+            "bcva": (-29.69, 0.59), "rlif": (89.39, 9.76), "agsa": (94.18, 3.54)},
+    "medium": {"dagger": (38.70, 3.70), "ensemble-dagger": (10.30, 6.68), "failure-prediction": (50.02, 10.85),
+               "bcva": (-17.95, 21.13), "rlif": (92.40, 2.82), "agsa": (92.44, 3.83)},
+    "high": {"dagger": (70.58, 9.74), "ensemble-dagger": (39.44, 1.04), "failure-prediction": (65.28, 12.32),
+             "bcva": (55.27, 18.56), "rlif": (94.71, 1.04), "agsa": (95.79, 0.90)},
+}
+COLUMNS = ["dagger", "ensemble-dagger", "failure-prediction", "bcva", "rlif", "agsa", "agsa-selective"]
+LABELS = {"dagger": "DAgger", "ensemble-dagger": "EnsembleDAgger", "failure-prediction": "Failure Prediction",
+          "bcva": "BCVA", "rlif": "RLIF", "agsa": "AGSA (paper-literal)", "agsa-selective": "AGSA-selective (ours)"}
+COPIED = ["metrics.json", "learning_curve.csv", "train_log.csv", "takeovers.csv", "diagnostics.png", "run.json"]
+
+
+def level_of(participant: str) -> str:
+    """'hopper-medium' -> 'medium'."""
+    return participant.removeprefix("sim:").rsplit("-", 1)[-1]
+
+
+def read_csv(path: Path) -> list[dict[str, str]]:
+    if not path.exists():
+        return []
+    with path.open(newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def fnum(x: str | None) -> float:
+    return float(x) if x not in (None, "") else math.nan
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("runs", nargs="+", type=Path, help="run folders of main.py simulate (with metrics.json)")
+    ap.add_argument("--out", type=Path, required=True)
+    args = ap.parse_args()
+    args.out.mkdir(parents=True, exist_ok=True)
+    runs = []
+    for d in args.runs:
+        if not (d / "metrics.json").exists():
+            print(f"skipped {d}: no metrics.json (unfinished)")
+            continue
+        m = json.loads((d / "metrics.json").read_text())
+        runs.append((d, m))
+        dest = args.out / d.name
+        dest.mkdir(exist_ok=True)
+        for name in COPIED:
+            if (d / name).exists():
+                shutil.copy(d / name, dest / name)
+
+    cells: dict[tuple[str, str], list[dict]] = defaultdict(list)
+    for d, m in runs:
+        cells[(level_of(m["participant"]), m["condition"])].append({"dir": d, "m": m})
+
+    lines = ["| Expert level | " + " | ".join(LABELS[c] for c in COLUMNS) + " |",
+             "|---|" + "---|" * len(COLUMNS)]
+    for level in ("low", "medium", "high"):
+        if not any(lv == level for lv, _ in cells):
+            continue
+        row = [level.capitalize()]
+        for c in COLUMNS:
+            ours = cells.get((level, c), [])
+            paper = PAPER_HOPPER[level].get(c)
+            p = f"{paper[0]:.2f} ± {paper[1]:.2f}" if paper else "—"
+            if not ours:
+                row.append(f"— (paper {p})")
+                continue
+            scores = [r["m"]["test"]["normalized_return"] for r in ours]
+            if len(scores) == 1:
+                t = ours[0]["m"]["test"]
+                o = f"**{scores[0]:.2f}** ± {t['normalized_return_std']:.2f}†"
+            else:
+                mean = sum(scores) / len(scores)
+                std = math.sqrt(sum((s - mean) ** 2 for s in scores) / len(scores))
+                o = f"**{mean:.2f}** ± {std:.2f} ({len(scores)} seeds)"
+            row.append(f"{o} (paper {p})")
+        lines.append("| " + " | ".join(row) + " |")
+
+    details = ["| run | condition | expert | seed | env steps | human steps | attention | takeovers | "
+               "final normalised return (test episodes) | expert alone | steps/s |", "|---|" + "---|" * 10]
+    for d, m in runs:
+        t, pa, tr = m["test"], m["participant_alone"], m["train"]
+        details.append(
+            f"| {d.name} | {m['condition']} | {m['participant']} | {m['seed']} | {m['env_steps']} | "
+            f"{tr['human_control_steps']} | {tr['human_attention_rate']:.3f} | {tr['takeovers']} | "
+            f"{t['normalized_return']:.2f} ± {t['normalized_return_std']:.2f} ({t['episodes']}) | "
+            f"{pa['normalized_return']:.2f} ± {pa['normalized_return_std']:.2f} | "
+            f"{m['throughput']['env_steps_per_second']:.1f} |")
+    text = ("# Table 1 (Hopper) in this harness\n\n"
+            "D4RL-normalised return of the learning agent alone (deterministic, no gate, no participant) at the end "
+            "of each run, our value first, Table 1's beside it (mean ± std over 4 seeds there).\n"
+            "† one seed: the ± is the std over the final evaluation's test episodes, not over seeds.\n\n"
+            + "\n".join(lines) + "\n\n## Runs\n\n" + "\n".join(details) + "\n")
+    (args.out / "table.md").write_text(text)
+    print(text)
+    plot(runs, args.out / "curves.png")
+
+
+def plot(runs: list[tuple[Path, dict]], out_png: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
+    for d, m in runs:
+        label = f"{m['condition']} / {level_of(m['participant'])} / s{m['seed']}"
+        curve = read_csv(d / "learning_curve.csv")
+        x = [fnum(r["env_step"]) for r in curve]
+        h = [fnum(r["human_steps"]) for r in curve]
+        y = [fnum(r.get("test_normalized_return")) for r in curve]
+        axes[0].plot(x, y, marker="o", markersize=3, label=label)
+        axes[1].plot(h, y, marker="o", markersize=3, label=label)
+        log = read_csv(d / "train_log.csv")
+        axes[2].plot([fnum(r["env_step"]) for r in log], [fnum(r["window_attention_rate"]) for r in log], label=label)
+    axes[0].set_xlabel("env steps")
+    axes[1].set_xlabel("human (participant) steps")
+    for ax in axes[:2]:
+        ax.set_ylabel("normalised return, learner alone")
+        ax.axhline(100.0, color="k", linewidth=0.5, linestyle=":")
+    axes[2].set_xlabel("env steps")
+    axes[2].set_ylabel("attention (participant steps / env steps, per window)")
+    axes[2].set_ylim(-0.02, 1.02)
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out_png, dpi=90)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,114 @@
+"""The MuJoCo proxy human (agsa/participants/mujoco.py) and the shipped Hopper experts."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from agsa.config import EnvConfig, MapBlock
+from agsa.evaluation import evaluate_participant
+from agsa.participants.base import DriveContext, Segment
+from agsa.participants.mujoco import EXPERTS_DIR, MujocoParticipant, load_expert, load_mujoco_profiles
+from agsa.participants.simulated import check_participant, make_participant
+from agsa.sim.mujoco_env import MujocoEnv
+
+pytest.importorskip("mujoco")
+
+HOPPER = EnvConfig(kind="mujoco", gym_id="Hopper-v5", train_maps=MapBlock(0, 1000), test_maps=MapBlock(5000, 3))
+BANDS = {"low": (10.0, 35.0), "medium": (35.0, 70.0), "high": (85.0, 130.0)}
+"""D4RL-normalised score bands of the levels (paper §4.1: about 20 %, 50 % and 100 %)."""
+SHIPPED = sorted(p.stem.split("-", 1)[1] for p in EXPERTS_DIR.glob("hopper-*.pt"))
+
+
+@pytest.fixture(scope="module")
+def medium() -> MujocoParticipant:
+    return make_participant("hopper-medium", seed=0)
+
+
+def expert_states(p: MujocoParticipant, n: int, seed: int = 3) -> list[np.ndarray]:
+    """States the expert itself visits on one seeded episode (every 5th step)."""
+    env = MujocoEnv(HOPPER, seed=0)
+    obs, states = env.reset(seed), []
+    for t in range(5 * n):
+        if t % 5 == 0:
+            states.append(obs)
+        res = env.step(p.expert.action(obs))
+        obs = res.obs
+        if res.done:
+            break
+    env.close()
+    return states
+
+
+def ctx(obs: np.ndarray, action: np.ndarray) -> DriveContext:
+    return DriveContext(env=None, obs=obs, agent_action=np.asarray(action, np.float32), env_step=0)  # type: ignore[arg-type]
+
+
+def test_profiles_name_shipped_experts_and_are_known_participants():
+    profiles = load_mujoco_profiles()
+    assert {"hopper-low", "hopper-medium"} <= set(profiles)
+    for level in SHIPPED:
+        check_participant(f"hopper-{level}")
+        assert profiles[f"hopper-{level}"].expert_path.is_file()
+    assert {"low", "medium"} <= set(SHIPPED)
+
+
+def test_value_judge_on_hand_checked_actions(medium):
+    s = expert_states(medium, 1)[0]  # the initial state of reset seed 3
+    a_h = medium.expert.action(s)
+    # The expert's own action: Q(s, a_h) > Q(s, a_h) is false, so not needed (Appendix C.1's strict comparison).
+    assert medium.value_gap(s, a_h) == 0.0
+    assert not medium.takeover_needed(ctx(s, a_h))
+    assert medium.evaluate(ctx(s, a_h)) == 0 and not medium.wants_takeover(ctx(s, a_h))
+    # The negated action (every joint torque reversed) is clearly worse under the expert's critic.
+    assert medium.value_gap(s, -a_h) > 0.0
+    assert medium.takeover_needed(ctx(s, -a_h)) and medium.evaluate(ctx(s, -a_h)) == 1
+    assert medium.true_evaluation(ctx(s, -a_h)).needed
+
+
+def test_value_judge_calls_bad_actions_needed_along_the_experts_own_trajectory(medium):
+    states = expert_states(medium, 40)
+    rng = np.random.default_rng(0)
+    negated = [medium.takeover_needed(ctx(s, -medium.expert.action(s))) for s in states]
+    extreme = [medium.takeover_needed(ctx(s, rng.choice([-1.0, 1.0], size=3))) for s in states]
+    own = [medium.takeover_needed(ctx(s, medium.expert.action(s))) for s in states]
+    assert len(states) >= 20 and not any(own)
+    assert np.mean(negated) >= 0.9 and np.mean(extreme) >= 0.8
+
+
+def test_lapses_and_accuracy_knobs_change_the_answers(medium):
+    s = expert_states(medium, 1)[0]
+    bad = ctx(s, -medium.expert.action(s))
+    lapsing = MujocoParticipant(replace(medium.profile, monitoring_lapse=1.0), seed=0, expert=medium.expert)
+    assert not lapsing.wants_takeover(bad)
+    # As for the driving profiles, accuracy is clipped to [0.5, 1]: a participant is never worse than chance.
+    wrong = MujocoParticipant(replace(medium.profile, eval_accuracy=0.0), seed=0, expert=medium.expert)
+    answers = [wrong.evaluate(bad) for _ in range(200)]
+    assert 0.35 < np.mean(answers) < 0.65
+    assert all(medium.evaluate(bad) == 1 for _ in range(20))  # the shipped profile: accuracy 1
+
+
+def test_preference_compares_segment_rewards(medium):
+    def seg(rewards: list[float]) -> Segment:
+        s = Segment()
+        for r in rewards:
+            s.append(np.zeros(11), np.zeros(3), r, 0.0)
+        return s
+
+    assert medium.prefer(seg([3.0, 3.0]), seg([1.0, 1.0])) == 1.0
+    assert medium.prefer(seg([1.0, 1.0]), seg([3.0, 3.0])) == 0.0
+    assert medium.prefer(seg([2.0, 2.0]), seg([2.0, 2.0])) == 0.5
+
+
+@pytest.mark.parametrize("level", SHIPPED)
+def test_shipped_expert_scores_in_its_band(level):
+    expert = load_expert(EXPERTS_DIR / f"hopper-{level}.pt")
+    assert expert.env_id == "Hopper-v5" and "command" in expert.meta
+    env = MujocoEnv(HOPPER, seed=0)
+    p = make_participant(f"hopper-{level}", seed=0)
+    summary = evaluate_participant(env, p, 3)
+    env.close()
+    lo, hi = BANDS[level]
+    assert lo <= env.normalized_score(summary.episodic_return) <= hi
