@@ -116,3 +116,4 @@ def test_normalized_score_uses_d4rl_reference_returns():
     assert normalized_score("Hopper-v5", 1607.0) == pytest.approx(50.0, abs=0.01)
     with pytest.raises(ConfigError, match="reference"):
         normalized_score("Ant-v5", 0.0)
+

@@ -221,3 +221,13 @@ def test_whole_numbers_are_accepted_for_real_valued_fields(tmp_path: Path) -> No
     text = GOOD.replace("[environment]\n", "[environment]\ncontrol_hz = 20\nspeedup = 2\n")
     env = load_protocol(write(tmp_path, text)).model.environment
     assert (env.control_hz, env.speedup) == (20, 2)
+
+
+def test_hopper_protocol_selects_mujoco_and_sac():
+    proto = load_protocol(Path(__file__).parents[2] / "study_protocols" / "hopper.toml")
+    env_cfg = proto.env_config()
+    assert (env_cfg.kind, env_cfg.gym_id, env_cfg.horizon) == ("mujoco", "Hopper-v5", 1000)
+    assert not env_cfg.train_maps.overlaps(env_cfg.test_maps)
+    for name in proto.conditions:
+        assert proto.agsa_config(name).learner.algo == "sac"  # §4.1: SAC trains both agents
+    assert proto.agsa_config("ensemble-dagger").ensemble_threshold == 0.03  # Table 7, Hopper
