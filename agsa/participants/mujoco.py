@@ -169,8 +169,11 @@ class MujocoParticipant:
     # -- ground truth ---------------------------------------------------------------------
     def value_gap(self, obs: np.ndarray, agent_action: np.ndarray) -> float:
         """Q^pi(s, pi^human(s)) - Q^pi(s, pi_l(s)) with the expert's critic."""
-        q = self.expert.q_value(obs, np.stack([self.expert.action(obs), np.asarray(agent_action, np.float32)]))
-        return float(q[0] - q[1])
+        # Two batch-of-one passes, not one batch of two: rows of one batch may take different SIMD paths
+        # (measured: 1.5e-5 apart for identical rows), and the expert's own action must compare equal.
+        q_h = self.expert.q_value(obs, self.expert.action(obs)[None])[0]
+        q_l = self.expert.q_value(obs, np.asarray(agent_action, np.float32)[None])[0]
+        return float(q_h - q_l)
 
     def takeover_needed(self, ctx: DriveContext) -> bool:
         """Appendix C.1: the expert's action is worth more than the learner's under the expert's Q^pi."""
