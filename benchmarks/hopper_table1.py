@@ -51,6 +51,17 @@ def read_csv(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(fh))
 
 
+def resumed_rows(rows: list[dict[str, str]]) -> list[dict[str, str]]:
+    """train_log.csv of a run resumed from a checkpoint: the rows written after the checkpoint by the
+    interrupted process are written again by the resumed one; keep the later ones."""
+    out: list[dict[str, str]] = []
+    for r in rows:
+        while out and float(out[-1]["env_step"]) >= float(r["env_step"]):
+            out.pop()
+        out.append(r)
+    return out
+
+
 def fnum(x: str | None) -> float:
     return float(x) if x not in (None, "") else math.nan
 
@@ -137,7 +148,7 @@ def plot(runs: list[tuple[Path, dict]], out_png: Path) -> None:
         y = [fnum(r.get("test_normalized_return")) for r in curve]
         axes[0].plot(x, y, marker="o", markersize=3, label=label)
         axes[1].plot(h, y, marker="o", markersize=3, label=label)
-        log = read_csv(d / "train_log.csv")
+        log = resumed_rows(read_csv(d / "train_log.csv"))
         axes[2].plot([fnum(r["env_step"]) for r in log], [fnum(r["window_attention_rate"]) for r in log], label=label)
     axes[0].set_xlabel("env steps")
     axes[1].set_xlabel("human (participant) steps")
