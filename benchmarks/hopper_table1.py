@@ -62,6 +62,21 @@ def resumed_rows(rows: list[dict[str, str]]) -> list[dict[str, str]]:
     return out
 
 
+def steps_per_second(d: Path) -> float:
+    """Env steps per wall second over the whole run, from train_log.csv's clock (``wall_seconds`` restarts
+    in a resumed process; metrics.json's figure divides all steps by the last process's time only)."""
+    rows = read_csv(d / "train_log.csv")
+    if not rows:
+        return math.nan
+    total, last = 0.0, 0.0
+    for r in rows:
+        w = float(r["wall_seconds"])
+        if w < last:  # a new process
+            total += last
+        last = w
+    return float(rows[-1]["env_step"]) / (total + last)
+
+
 def fnum(x: str | None) -> float:
     return float(x) if x not in (None, "") else math.nan
 
@@ -113,16 +128,18 @@ def main() -> None:
             row.append(f"{o} (paper {p})")
         lines.append("| " + " | ".join(row) + " |")
 
-    details = ["| run | condition | expert | seed | env steps | human steps | attention | takeovers | "
-               "final normalised return (test episodes) | expert alone | steps/s |", "|---|" + "---|" * 10]
+    details = ["| run | condition | expert | seed | env steps | human control steps (share) | human involvement "
+               "(Table 4: human-gated = every step) | takeovers | final normalised return (test episodes) | "
+               "expert alone | steps/s |", "|---|" + "---|" * 10]
     for d, m in runs:
         t, pa, tr = m["test"], m["participant_alone"], m["train"]
         details.append(
             f"| {d.name} | {m['condition']} | {m['participant']} | {m['seed']} | {m['env_steps']} | "
-            f"{tr['human_control_steps']} | {tr['human_attention_rate']:.3f} | {tr['takeovers']} | "
+            f"{tr['human_control_steps']} ({tr['human_control_steps'] / max(1, m['env_steps']):.3f}) | "
+            f"{tr['human_attention_rate']:.3f} | {tr['takeovers']} | "
             f"{t['normalized_return']:.2f} ± {t['normalized_return_std']:.2f} ({t['episodes']}) | "
             f"{pa['normalized_return']:.2f} ± {pa['normalized_return_std']:.2f} | "
-            f"{m['throughput']['env_steps_per_second']:.1f} |")
+            f"{steps_per_second(d):.1f} |")
     text = ("# Table 1 (Hopper) in this harness\n\n"
             "D4RL-normalised return of the learning agent alone (deterministic, no gate, no participant) at the end "
             "of each run, our value first, Table 1's beside it (mean ± std over 4 seeds there).\n"
@@ -156,7 +173,7 @@ def plot(runs: list[tuple[Path, dict]], out_png: Path) -> None:
         ax.set_ylabel("normalised return, learner alone")
         ax.axhline(100.0, color="k", linewidth=0.5, linestyle=":")
     axes[2].set_xlabel("env steps")
-    axes[2].set_ylabel("attention (participant steps / env steps, per window)")
+    axes[2].set_ylabel("participant-controlled share of steps (per window)")
     axes[2].set_ylim(-0.02, 1.02)
     axes[0].legend(fontsize=7)
     fig.tight_layout()
