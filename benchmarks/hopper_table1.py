@@ -36,6 +36,18 @@ PAPER_HOPPER: dict[str, dict[str, tuple[float, float]]] = {
 COLUMNS = ["dagger", "ensemble-dagger", "failure-prediction", "bcva", "rlif", "agsa", "agsa-selective"]
 LABELS = {"dagger": "DAgger", "ensemble-dagger": "EnsembleDAgger", "failure-prediction": "Failure Prediction",
           "bcva": "BCVA", "rlif": "RLIF", "agsa": "AGSA (paper-literal)", "agsa-selective": "AGSA-selective (ours)"}
+DYNAMICS = {
+    "window_attention_rate": "participant-controlled share",
+    "window_judged_needed": "judged needed (I = 1)",
+    "window_penalised_share": "D_l share with r_pi = -1",
+    "mean_stretch": "learner stretch (agent steps)",
+    "learner_speed": "learner forward velocity (m/s)",
+    "agent_failures": "falls under the learner / window",
+    "gate_gap_mean": "Q_g(s,1) - Q_g(s,0)",
+    "gate_gap_positive": "share Q_g gap > 0",
+}
+"""train_log.csv columns summarised per run (agsa/diagnostics.py)."""
+LAST_WINDOWS = 8
 COPIED = ["metrics.json", "learning_curve.csv", "train_log.csv", "takeovers.csv", "diagnostics.png", "run.json"]
 
 
@@ -75,6 +87,12 @@ def steps_per_second(d: Path) -> float:
             total += last
         last = w
     return float(rows[-1]["env_step"]) / (total + last)
+
+
+def window_mean(rows: list[dict[str, str]], key: str) -> float:
+    xs = [fnum(r.get(key)) for r in rows]
+    xs = [x for x in xs if x == x]
+    return sum(xs) / len(xs) if xs else math.nan
 
 
 def fnum(x: str | None) -> float:
@@ -140,11 +158,21 @@ def main() -> None:
             f"{t['normalized_return']:.2f} ± {t['normalized_return_std']:.2f} ({t['episodes']}) | "
             f"{pa['normalized_return']:.2f} ± {pa['normalized_return_std']:.2f} | "
             f"{steps_per_second(d):.1f} |")
+    dyn = ["| run | " + " | ".join(DYNAMICS.values()) + " |", "|---|" + "---|" * len(DYNAMICS)]
+    for d, _m in runs:
+        log = resumed_rows(read_csv(d / "train_log.csv"))
+        cells_ = []
+        for key in DYNAMICS:
+            first, last = window_mean(log[:LAST_WINDOWS], key), window_mean(log[-LAST_WINDOWS:], key)
+            cells_.append(f"{first:.2f} → {last:.2f}" if first == first else "—")
+        dyn.append(f"| {d.name} | " + " | ".join(cells_) + " |")
     text = ("# Table 1 (Hopper) in this harness\n\n"
             "D4RL-normalised return of the learning agent alone (deterministic, no gate, no participant) at the end "
             "of each run, our value first, Table 1's beside it (mean ± std over 4 seeds there).\n"
             "† one seed: the ± is the std over the final evaluation's test episodes, not over seeds.\n\n"
-            + "\n".join(lines) + "\n\n## Runs\n\n" + "\n".join(details) + "\n")
+            + "\n".join(lines) + "\n\n## Runs\n\n" + "\n".join(details) + "\n\n## Dynamics (train_log.csv)\n\n"
+            f"Means over the first and the last {LAST_WINDOWS} windows of 250 env steps (first 2k → last 2k); "
+            "agsa/diagnostics.py defines each figure.\n\n" + "\n".join(dyn) + "\n")
     (args.out / "table.md").write_text(text)
     print(text)
     plot(runs, args.out / "curves.png")
