@@ -185,16 +185,21 @@ def plot(runs: list[tuple[Path, dict]], out_png: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
+    colours: dict[str, str] = {}
     for d, m in runs:
         label = f"{m['condition']} / {level_of(m['participant'])} / s{m['seed']}"
+        # One colour per condition, one line style per seed (the default cycle repeats after ten lines).
+        colour = colours.setdefault(m["condition"], f"C{len(colours)}")
+        style = {"color": colour, "linestyle": ("-", "--", ":", "-.")[int(m["seed"]) % 4]}
         curve = read_csv(d / "learning_curve.csv")
         x = [fnum(r["env_step"]) for r in curve]
         h = [fnum(r["human_steps"]) for r in curve]
         y = [fnum(r.get("test_normalized_return")) for r in curve]
-        axes[0].plot(x, y, marker="o", markersize=3, label=label)
-        axes[1].plot(h, y, marker="o", markersize=3, label=label)
+        axes[0].plot(x, y, marker="o", markersize=3, label=label, **style)
+        axes[1].plot(h, y, marker="o", markersize=3, label=label, **style)
         log = resumed_rows(read_csv(d / "train_log.csv"))
-        axes[2].plot([fnum(r["env_step"]) for r in log], [fnum(r["window_attention_rate"]) for r in log], label=label)
+        axes[2].plot([fnum(r["env_step"]) for r in log], [fnum(r["window_attention_rate"]) for r in log], label=label,
+                     linewidth=0.8, **style)
     axes[0].set_xlabel("env steps")
     axes[1].set_xlabel("human (participant) steps")
     for ax in axes[:2]:
