@@ -201,14 +201,38 @@ class SimulatedParticipant:
         return self.takeover_needed(ctx)
 
 
-def make_participant(spec: str, seed: int = 0) -> SimulatedParticipant:
-    """Build a simulated participant from 'expert-medium' or 'sim:expert-medium'.
+def participant_names() -> list[str]:
+    """Every simulated participant profile: the driving ones (profiles.toml) and the MuJoCo experts."""
+    from agsa.participants.mujoco import load_mujoco_profiles
 
-    A profile's fields can be changed for one run after commas, e.g. 'expert-medium,stuck_speed_ms=3'
+    return sorted(load_profiles()) + sorted(load_mujoco_profiles())
+
+
+def check_participant(spec: str) -> None:
+    """ConfigError naming the known profiles if `spec` is none of them, or one of its settings is bad
+    (fail fast, before a run starts)."""
+    name = spec.removeprefix("sim:").split(",")[0]
+    if name not in participant_names():
+        raise ConfigError(f"unknown participant profile '{name}'; known: {', '.join(participant_names())}")
+    make_participant(spec)
+
+
+def make_participant(spec: str, seed: int = 0) -> Any:
+    """Build a simulated participant from 'expert-medium' or 'sim:expert-medium' (MetaDrive's PPO expert),
+    or a MuJoCo expert profile such as 'hopper-medium' (agsa/participants/mujoco_profiles.toml).
+
+    A driving profile's fields can be changed for one run after commas, e.g. 'expert-medium,stuck_speed_ms=3'
     (values are parsed as the field's type; an unknown field or a bad value raises ConfigError), so a
     study of one participant setting needs no edited profiles file.
     """
+    from agsa.participants.mujoco import MujocoParticipant, load_mujoco_profiles
+
     name, *changes = spec.removeprefix("sim:").split(",")
+    mujoco = load_mujoco_profiles()
+    if name in mujoco:
+        if changes:
+            raise ConfigError(f"participant '{spec}': settings after commas apply to driving profiles only")
+        return MujocoParticipant(mujoco[name], seed=seed)
     profile = load_profile(name)
     if changes:
         profile = _profile_with(profile, changes)

@@ -167,12 +167,12 @@ def claim_out(out: Path, ident: dict[str, Any], resuming: bool = False) -> str:
 
 def run(args: argparse.Namespace) -> int:
     from agsa.config import with_overrides
-    from agsa.participants import make_participant
+    from agsa.participants.simulated import check_participant
     from agsa.runner import SimulationSpec
 
     if args.env_steps < 1:
         raise UserError(f"--env-steps must be at least 1, got {args.env_steps}")
-    make_participant(args.participant)  # fail fast on an unknown profile or a bad profile setting
+    check_participant(args.participant)  # fail fast on an unknown profile or a bad profile setting
     method, cfg, env_cfg = resolve_configs(args.protocol, args.condition)
     if args.set:
         cfg = with_overrides(cfg, parse_sets(args.set))
@@ -221,6 +221,9 @@ def run(args: argparse.Namespace) -> int:
     )
     print(f"Table 4 row ({te['episodes']} test episodes): {table4.run_summary(row)}")
     print(f"participant alone: success {pa['success_rate']:.2f}, return {pa['episodic_return']:.1f}")
+    if "normalized_return" in te:  # MuJoCo: Table 1's unit
+        print(f"D4RL-normalised return: learner alone {te['normalized_return']:.2f} ± {te['normalized_return_std']:.2f}, "
+              f"participant alone {pa['normalized_return']:.2f} ± {pa['normalized_return_std']:.2f}")
     print(f"results in {args.out}/ (metrics.json, learning_curve.csv, train_log.csv, checkpoint.pt)")
     if "database" in m:
         d = m["database"]
