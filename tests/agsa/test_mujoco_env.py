@@ -102,7 +102,7 @@ def test_adapter_runs_algorithm_1_through_the_real_loop_and_trainer():
     assert s.takeovers > 0 and s.evaluations == s.takeovers - (loop._takeover is not None)
     d_g = b.d_g.all()
     takeover_steps = d_g.steps[d_g.gate_actions == 1]
-    assert len(takeover_steps) and takeover_steps.max() <= cfg.takeover_steps
+    assert len(takeover_steps) and takeover_steps.max() <= cfg.algorithm.takeover_steps
     # The learner's buffer holds agent transitions only, with -1 exactly before takeovers.
     d_l = b.d_l.all()
     assert set(np.unique(d_l.rewards)) <= {0.0, -1.0}

@@ -230,4 +230,4 @@ def test_hopper_protocol_selects_mujoco_and_sac():
     assert not env_cfg.train_maps.overlaps(env_cfg.test_maps)
     for name in proto.conditions:
         assert proto.agsa_config(name).learner.algo == "sac"  # §4.1: SAC trains both agents
-    assert proto.agsa_config("ensemble-dagger").ensemble_threshold == 0.03  # Table 7, Hopper
+    assert proto.agsa_config("ensemble-dagger").baselines.ensemble_threshold == 0.03  # Table 7, Hopper
