@@ -42,10 +42,10 @@ import torch
 from agsa.config import ConfigError
 from agsa.nets import GaussianActor, TwinCritic
 from agsa.participants.base import DriveContext, GroundTruth, Segment
+from agsa.participants.imperfect import ImperfectParticipant
 
 MUJOCO_PROFILES_FILE = Path(__file__).with_name("mujoco_profiles.toml")
 EXPERTS_DIR = Path(__file__).with_name("experts")
-PREFERENCE_ANSWERS = (0.0, 0.5, 1.0)
 
 
 @dataclass(frozen=True)
@@ -142,29 +142,16 @@ def load_expert(path: Path) -> Expert:
     return Expert(str(payload["env_id"]), actor, qf, meta)
 
 
-class MujocoParticipant:
+class MujocoParticipant(ImperfectParticipant):
     """A Participant acting with a MuJoCo expert and judging by its critic (module doc)."""
 
     def __init__(self, profile: MujocoProfile, seed: int = 0, expert: Expert | None = None) -> None:
+        super().__init__(seed)
         self.profile = profile
         self.name = f"sim:{profile.name}"
         self.expert = expert if expert is not None else load_expert(profile.expert_path)
         self.env_id = self.expert.env_id
         """The task the expert was trained on; the runner refuses any other environment."""
-        act_ss, eval_ss, pref_ss, mon_ss = np.random.SeedSequence(seed).spawn(4)
-        self._act_rng = np.random.default_rng(act_ss)
-        self._eval_rng = np.random.default_rng(eval_ss)
-        self._pref_rng = np.random.default_rng(pref_ss)
-        self._mon_rng = np.random.default_rng(mon_ss)
-        self._queue: deque[np.ndarray] = deque()
-        self._last_act_step = -10
-
-    # -- imperfections ------------------------------------------------------------------
-    def fatigue(self, env_step: int) -> float:
-        return self.profile.fatigue_per_1k_steps * env_step / 1000.0
-
-    def eval_accuracy(self, env_step: int) -> float:
-        return float(np.clip(self.profile.eval_accuracy - self.fatigue(env_step), 0.5, 1.0))
 
     # -- ground truth ---------------------------------------------------------------------
     def value_gap(self, obs: np.ndarray, agent_action: np.ndarray) -> float:
@@ -205,18 +192,6 @@ class MujocoParticipant:
     def true_evaluation(self, ctx: DriveContext) -> GroundTruth:
         """The value comparison before the profile's errors (logged beside the answer)."""
         return GroundTruth(self.takeover_needed(ctx), ("value",))
-
-    def evaluate(self, ctx: DriveContext) -> int:
-        truth = self.takeover_needed(ctx)
-        correct = self._eval_rng.random() < self.eval_accuracy(ctx.env_step)
-        return int(truth if correct else not truth)
-
-    def prefer(self, current: Segment, previous: Segment) -> float:
-        truth = self.true_preference(current, previous)
-        if self._pref_rng.random() < self.profile.preference_noise:
-            others = [p for p in PREFERENCE_ANSWERS if p != truth]
-            return float(others[self._pref_rng.integers(len(others))])
-        return truth
 
     def wants_takeover(self, ctx: DriveContext) -> bool:
         """Human-gated (RLIF): the same value comparison, with the profile's monitoring lapses."""

@@ -35,9 +35,9 @@ from agsa.config import ConfigError
 from agsa.participants.base import DriveContext, GroundTruth, Segment
 from agsa.participants.danger import DangerJudge
 from agsa.participants.expert import action_tail_probability, expert_distribution
+from agsa.participants.imperfect import ImperfectParticipant
 
 PROFILES_FILE = Path(__file__).with_name("profiles.toml")
-PREFERENCE_ANSWERS = (0.0, 0.5, 1.0)
 JUDGEMENTS = ("danger", "egpo")
 
 
@@ -117,31 +117,17 @@ def load_profile(name: str, path: Path = PROFILES_FILE) -> Profile:
     return profiles[name]
 
 
-class SimulatedParticipant:
+class SimulatedParticipant(ImperfectParticipant):
     """A Participant driven by MetaDrive's PPO expert with the profile's imperfections."""
 
     def __init__(self, profile: Profile, seed: int = 0) -> None:
+        super().__init__(seed)
         self.profile = profile
         self.name = f"sim:{profile.name}"
-        ss = np.random.SeedSequence(seed)
-        act_ss, eval_ss, pref_ss, mon_ss = ss.spawn(4)
-        self._act_rng = np.random.default_rng(act_ss)
-        self._eval_rng = np.random.default_rng(eval_ss)
-        self._pref_rng = np.random.default_rng(pref_ss)
-        self._mon_rng = np.random.default_rng(mon_ss)
-        self._queue: deque[np.ndarray] = deque()
-        self._last_act_step = -10
         self.danger = DangerJudge(
             lookahead_s=profile.lookahead_s, margin_m=profile.safety_margin_m, stuck_window_s=profile.stuck_window_s,
             stuck_speed_ms=profile.stuck_speed_ms,
         )
-
-    # -- imperfections ------------------------------------------------------------------
-    def fatigue(self, env_step: int) -> float:
-        return self.profile.fatigue_per_1k_steps * env_step / 1000.0
-
-    def eval_accuracy(self, env_step: int) -> float:
-        return float(np.clip(self.profile.eval_accuracy - self.fatigue(env_step), 0.5, 1.0))
 
     # -- ground truth ---------------------------------------------------------------------
     def takeover_needed(self, ctx: DriveContext) -> bool:
@@ -181,18 +167,6 @@ class SimulatedParticipant:
             verdict = self.danger.judge(ctx.env, ctx.agent_action)
             return GroundTruth(verdict.needed, verdict.reasons)
         return GroundTruth(self.takeover_needed(ctx), ("egpo",))
-
-    def evaluate(self, ctx: DriveContext) -> int:
-        truth = self.takeover_needed(ctx)
-        correct = self._eval_rng.random() < self.eval_accuracy(ctx.env_step)
-        return int(truth if correct else not truth)
-
-    def prefer(self, current: Segment, previous: Segment) -> float:
-        truth = self.true_preference(current, previous)
-        if self._pref_rng.random() < self.profile.preference_noise:
-            others = [p for p in PREFERENCE_ANSWERS if p != truth]
-            return float(others[self._pref_rng.integers(len(others))])
-        return truth
 
     def wants_takeover(self, ctx: DriveContext) -> bool:
         lapse = min(1.0, self.profile.monitoring_lapse + self.fatigue(ctx.env_step))

@@ -80,12 +80,15 @@ def test_the_gate_keeps_a_drawn_head_for_switch_every_decisions():
     runs = [heads[i:i + 10] for i in range(0, 60, 10)]
     assert all(len(set(r)) == 1 for r in runs)
     assert len({r[0] for r in runs}) > 1  # the head changes between runs
-    # The decision is Eq. 1 on the drawn head.
-    with torch.no_grad():
-        q = gate.q(torch.as_tensor(obs)[None])[0, gate.head]
-    d = gate.decide(obs, np.zeros(ACT), 60)
-    if gate._decisions % 10 != 1:  # not a fresh draw on this call
-        assert d.intervene == bool(q[1] - q[0] > 0)
+    # The decision is Eq. 1 on the drawn head: decision 60 draws a head, 61-69 keep it.
+    gate.decide(obs, np.zeros(ACT), 60)
+    rng = np.random.default_rng(4)
+    for t in range(61, 70):
+        o = rng.normal(size=OBS).astype(np.float32)
+        with torch.no_grad():
+            q = gate.q(torch.as_tensor(o)[None])[0, gate.head]
+        d = gate.decide(o, np.zeros(ACT), t)
+        assert d.intervene == bool(q[1] - q[0] > 0) and (d.q0, d.q1) == pytest.approx((float(q[0]), float(q[1])))
     # Paper's gate: one network, (B, 2) output; no head is drawn.
     paper = ValueGate(OBS, GateConfig(hidden=(8,)), OptionsConfig(), np.random.default_rng(3))
     assert paper.q(torch.zeros(1, OBS)).shape == (1, 2)
