@@ -142,6 +142,47 @@ class RingBuffer:
             idx = rng.integers(0, self._size, size=batch_size)
             return self.batch_type(**{k: v[idx] for k, v in self._data.items()})
 
+    def sample_n_step(self, rng: np.random.Generator, batch_size: int, n: int, gamma: float) -> tuple[Any, np.ndarray]:
+        """A uniform minibatch of n-step transitions of a transition buffer (D_l): (batch, discounts).
+
+        From each sampled transition i the return sums gamma^k r_{i+k} over the following entries while
+        they continue it (entry j+1 starts where j ended, ``obs[j+1] == next_obs[j]``, and j did not end
+        the trajectory) for at most n entries; the batch's ``next_obs`` and ``dones`` are those of the
+        last entry summed, and ``discounts`` is gamma^m for the m entries summed (the bootstrap factor).
+        Contiguity is read from the states themselves, so a stretch cut by a takeover, an episode's end or
+        the ring's overwrite point is never summed across. n = 1 is the one-step batch with gamma.
+        """
+        if n < 1:
+            raise ValueError(f"n-step returns need n >= 1, got {n}")
+        with self._lock:
+            if self._size == 0:
+                raise ValueError("cannot sample from an empty buffer")
+            d = self._data
+            idx = rng.integers(0, self._size, size=batch_size)
+            rewards = d["rewards"][idx].astype(np.float32)
+            next_obs = d["next_obs"][idx].copy()
+            dones = d["dones"][idx].copy()
+            discounts = np.full(batch_size, gamma, dtype=np.float32)
+            cur = idx.copy()
+            active = dones == 0.0
+            for _ in range(n - 1):
+                if not active.any():
+                    break
+                nxt = (cur + 1) % self.capacity
+                # The newest entry has no successor: its (cur + 1) is the write pointer.
+                go = active & (nxt != self._ptr)
+                go[go] = np.all(d["obs"][nxt[go]] == next_obs[go], axis=1)
+                j = nxt[go]
+                rewards[go] += discounts[go] * d["rewards"][j]
+                discounts[go] *= gamma
+                next_obs[go] = d["next_obs"][j]
+                dones[go] = d["dones"][j]
+                cur[go] = j
+                active = go & (dones == 0.0)
+            fields = {k: v[idx] for k, v in d.items() if k not in ("rewards", "next_obs", "dones")}
+            batch = self.batch_type(**fields, rewards=rewards, next_obs=next_obs, dones=dones)
+            return batch, discounts
+
     def all(self) -> Any:
         """Every stored entry in insertion order (for tests and exports)."""
         with self._lock:

@@ -295,6 +295,16 @@ class OptionsConfig:
     """Not in the paper: weight of an extra actor step imitating the participant's actions in D_h (TD3
     learner, behaviour cloning beside the r_pi objective); 0 = off (paper: no learning from D_h). Why: the
     only option measured that moves the learner (BENCHMARKS.md, "Gate/learner options investigated")."""
+    learner_n_step: int = 1
+    """Not in the paper: the learner's critic target sums r_pi over up to n consecutive D_l transitions of one
+    stretch of agent control before it bootstraps (n-step return, Rainbow/D4PG style, no off-policy
+    correction); 1 = paper (one-step TD3). Why: a -1 falls on the one transition before a takeover, while
+    the mistake that led there was made seconds earlier; with one-step targets it travels back one
+    transition per sweep of the critic over it (BENCHMARKS.md, "the learner's sample efficiency")."""
+    learner_updates_per_step: int = 1
+    """Not in the paper: learner (actor-critic) gradient steps per trainer update, the gate and r_psi keep
+    one; 1 = paper. Why: with a sparse, state-specific -1 the learner's critic, not the gate's, is what
+    is short of updates (high update-to-data ratio, as REDQ/RLPD)."""
 
 
 @dataclass(frozen=True)

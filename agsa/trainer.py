@@ -81,6 +81,17 @@ class Trainer:
             self.gate_learner = condition.make_gate_learner(obs_dim, act_dim, cfg)
             self.reward_model = RewardModel(obs_dim, act_dim, cfg.reward_model)
         self.reward_source = condition.make_reward_source(cfg)
+        opts = cfg.options
+        if opts.learner_n_step < 1 or opts.learner_updates_per_step < 1:
+            raise ConfigError(
+                f"options.learner_n_step and options.learner_updates_per_step must be >= 1, got "
+                f"{opts.learner_n_step} and {opts.learner_updates_per_step}"
+            )
+        if opts.learner_n_step > 1 and self.reward_source.name != "r_pi":
+            raise ConfigError(
+                f"options.learner_n_step > 1 sums the stored r_pi; the learner's reward source "
+                f"'{self.reward_source.name}' relabels each minibatch and cannot be summed (use learner_n_step = 1)"
+            )
         if isinstance(self.gate_learner, LearnerBoundGate):
             self.gate_learner.bind_learner(self.learner)  # gates built on the learner (ensemble)
         self.buffer_learner: BufferLearner | None = self.learner if isinstance(self.learner, BufferLearner) else None
@@ -132,17 +143,25 @@ class Trainer:
                     if st:
                         rows_l.append(st)
                 elif len(self.buffers.d_l) >= self.cfg.learner.learning_starts:
-                    rows_l.append(self._update_learner())
+                    for _ in range(self.cfg.options.learner_updates_per_step):
+                        rows_l.append(self._update_learner())
                 if self.cfg.options.learner_bc_weight > 0.0 and len(self.buffers.d_h) >= self.cfg.learner.batch_size:
                     rows_l.append(self._bc_update())
                 self.updates += 1
         return TrainStats(n_updates, _mean_stats(rows_l), _mean_stats(rows_g), _mean_stats(rows_r))
 
     def _update_learner(self) -> dict[str, float]:
-        batch: LearnerBatch = self.buffers.d_l.sample(self.rng, self.cfg.learner.batch_size)
-        rewards = self.reward_source.rewards(batch, self.reward_model)
         t = torch.as_tensor
-        return self.learner.update(t(batch.obs), t(batch.actions), rewards, t(batch.next_obs), t(batch.dones))
+        n = self.cfg.options.learner_n_step
+        if n == 1:
+            batch: LearnerBatch = self.buffers.d_l.sample(self.rng, self.cfg.learner.batch_size)
+            rewards = self.reward_source.rewards(batch, self.reward_model)
+            return self.learner.update(t(batch.obs), t(batch.actions), rewards, t(batch.next_obs), t(batch.dones))
+        # n-step returns sum the stored r_pi (checked in __init__: no relabelling source).
+        batch, discounts = self.buffers.d_l.sample_n_step(self.rng, self.cfg.learner.batch_size, n, self.cfg.learner.gamma)
+        return self.learner.update(
+            t(batch.obs), t(batch.actions), t(batch.rewards), t(batch.next_obs), t(batch.dones), t(discounts)
+        )
 
     def _bc_update(self) -> dict[str, float]:
         """Option (not in the paper): one behaviour-cloning actor step on a D_h minibatch."""

@@ -41,8 +41,10 @@ class Learner(Protocol):
         rewards: torch.Tensor,
         next_obs: torch.Tensor,
         dones: torch.Tensor,
+        discounts: torch.Tensor | None = None,
     ) -> dict[str, float]:
-        """One gradient step on a minibatch; tensors shaped (B, .) and rewards/dones (B,)."""
+        """One gradient step on a minibatch; tensors shaped (B, .) and rewards/dones (B,); ``discounts`` (B,)
+        is the bootstrap factor of each transition (gamma^m of an m-step return), None = gamma."""
         ...
 
     def publish(self) -> dict[str, Any]:

@@ -56,13 +56,17 @@ class SAC:
         rewards: torch.Tensor,
         next_obs: torch.Tensor,
         dones: torch.Tensor,
+        discounts: torch.Tensor | None = None,
     ) -> dict[str, float]:
+        """One SAC step. ``discounts``: the bootstrap factor per transition (gamma^m of an m-step return,
+        options.learner_n_step); None = gamma."""
         cfg = self.cfg
+        gamma = cfg.gamma if discounts is None else discounts
         with torch.no_grad():
             next_state_actions, next_state_log_pi, _ = self.actor.sample(next_obs, self.generator)
             qf1_next_target, qf2_next_target = self.qf_target(next_obs, next_state_actions)
             min_qf_next_target = torch.min(qf1_next_target, qf2_next_target) - self.alpha * next_state_log_pi
-            next_q_value = rewards + (1.0 - dones) * cfg.gamma * min_qf_next_target.squeeze(1)
+            next_q_value = rewards + (1.0 - dones) * gamma * min_qf_next_target.squeeze(1)
 
         qf1_a_values, qf2_a_values = self.qf(obs, actions)
         qf_loss = F.mse_loss(qf1_a_values.squeeze(1), next_q_value) + F.mse_loss(

@@ -55,12 +55,16 @@ class TD3:
         rewards: torch.Tensor,
         next_obs: torch.Tensor,
         dones: torch.Tensor,
+        discounts: torch.Tensor | None = None,
     ) -> dict[str, float]:
+        """One critic step (and every policy_delay-th an actor step). ``discounts``: the bootstrap factor
+        per transition (gamma^m of an m-step return, options.learner_n_step); None = gamma."""
         cfg = self.cfg
         with torch.no_grad():
             qf1_next_target, qf2_next_target = self.qf_target(next_obs, self.smoothed_target_action(next_obs))
             min_qf_next_target = torch.min(qf1_next_target, qf2_next_target).squeeze(1)
-            next_q_value = rewards + (1.0 - dones) * cfg.gamma * min_qf_next_target
+            gamma = cfg.gamma if discounts is None else discounts
+            next_q_value = rewards + (1.0 - dones) * gamma * min_qf_next_target
 
         qf1_a_values, qf2_a_values = self.qf(obs, actions)
         qf_loss = F.mse_loss(qf1_a_values.squeeze(1), next_q_value) + F.mse_loss(

@@ -1,113 +1,104 @@
-"""Options not in the paper that change what the learner learns from (default off).
-
-- ``options.failure_as_takeover``: r_pi = -1 on the learner's transition that ends an episode in failure.
-- ``options.learner_bc_weight``: an extra actor step towards the participant's actions in D_h.
-"""
+"""The learner's sample-efficiency options: n-step returns over D_l and more learner updates per step."""
 
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 
-from agsa.gating import GateDecision
-from tests.agsa.helpers import ChainEnv, FixedPolicy, ScriptedGate, build, run_steps, small_config
+from agsa.buffers import learner_buffer
+from agsa.conditions import get_condition
+from agsa.config import AGSAConfig, ConfigError, with_overrides
+from agsa.trainer import Trainer
+
+GAMMA = 0.9
 
 
-def _one_episode(cfg, action: float, gate_steps: set[int]):
-    # Danger at cell 3: a learner steering <= 0 crashes there (terminated, not success).
-    env = ChainEnv(length=8, danger=(3,), seed=2)
-    trainer, loop, _ = build(env, cfg, policy=FixedPolicy(action), gate=ScriptedGate(gate_steps))
-    while loop.stats.episodes_done < 1:
-        loop.advance()
-    return trainer.buffers.d_l.all()
+def _stretch(buf, start: float, rewards: list[float], last_done: float) -> None:
+    """One stretch of agent control: states start, start+1, ... (1-D obs), contiguous transitions."""
+    for k, r in enumerate(rewards):
+        done = last_done if k == len(rewards) - 1 else 0.0
+        buf.append(obs=[start + k], actions=[0.0], rewards=r, next_obs=[start + k + 1], dones=done)
 
 
-def test_failure_as_takeover_marks_only_the_failing_transition():
-    paper = _one_episode(small_config(), -0.5, set())
-    option = _one_episode(small_config(options={"failure_as_takeover": True}), -0.5, set())
-    # 0->1, 1->2, 2->3, then the crash at 3 (3->3, terminated).
-    assert paper.rewards.tolist() == [0.0, 0.0, 0.0, 0.0]
-    assert option.rewards.tolist() == [0.0, 0.0, 0.0, -1.0]
-    assert paper.dones.tolist() == option.dones.tolist() == [0.0, 0.0, 0.0, 1.0]
-    np.testing.assert_array_equal(paper.obs, option.obs)
-    np.testing.assert_array_equal(paper.next_obs, option.next_obs)
+def _by_start(buf, n: int) -> dict[float, tuple[float, float, float, float]]:
+    batch, disc = buf.sample_n_step(np.random.default_rng(0), 400, n, GAMMA)
+    return {
+        float(o[0]): (float(r), float(no[0]), float(d), float(g))
+        for o, r, no, d, g in zip(batch.obs, batch.rewards, batch.next_obs, batch.dones, disc, strict=True)
+    }
 
 
-def test_failure_as_takeover_leaves_success_and_takeovers_alone():
-    # A safe learner reaches the end: success is not a failure, r stays 0 on the last step.
-    ok = _one_episode(small_config(options={"failure_as_takeover": True}), 0.5, set())
-    assert ok.rewards.tolist() == [0.0] * 7 and ok.dones[-1] == 1.0
-    # A takeover at step 2 still gives -1 exactly once, before the takeover.
-    tk = _one_episode(small_config(options={"failure_as_takeover": True}), 0.5, {2})
-    assert tk.rewards.tolist().count(-1.0) == 1 and tk.rewards[1] == -1.0
+def test_n_step_sums_within_a_stretch_and_never_across_its_end() -> None:
+    buf = learner_buffer(1, 1, 100)
+    _stretch(buf, 0.0, [0.0, 0.0, -1.0], last_done=1.0)  # 0 -> 1 -> 2 -> 3, a takeover ends it
+    _stretch(buf, 10.0, [0.0, 0.0, 0.0, 0.0], last_done=0.0)  # 10 -> ... -> 14, cut (obs 20 follows)
+    _stretch(buf, 20.0, [-1.0], last_done=0.0)  # the newest entry: nothing after it
+    got = _by_start(buf, 3)
+    # From state 0: r 0 + 0.9 * 0 + 0.81 * (-1), ended at 3 (done), three entries summed.
+    assert got[0.0] == pytest.approx((-0.81, 3.0, 1.0, GAMMA**3))
+    assert got[1.0] == pytest.approx((-0.9, 3.0, 1.0, GAMMA**2))
+    assert got[2.0] == pytest.approx((-1.0, 3.0, 1.0, GAMMA))
+    # Within the second stretch: n entries at most, and its last entry does not continue into obs 20.
+    assert got[10.0] == pytest.approx((0.0, 13.0, 0.0, GAMMA**3))
+    assert got[12.0] == pytest.approx((0.0, 14.0, 0.0, GAMMA**2))
+    assert got[13.0] == pytest.approx((0.0, 14.0, 0.0, GAMMA))
+    assert got[20.0] == pytest.approx((-1.0, 21.0, 0.0, GAMMA))
 
 
-def test_bc_weight_moves_the_actor_towards_the_participant_and_nothing_else():
-    env = ChainEnv(length=12, danger=(5, 6, 7), seed=3)
-    cfg = small_config(options={"learner_bc_weight": 1.0})
-    trainer, loop, _ = build(env, cfg, gate=ScriptedGate(set(range(0, 400, 5))))
-    run_steps(trainer, loop, 200, train=False)
-    d_h = trainer.buffers.d_h.all()
-    assert len(d_h.obs) >= cfg.learner.batch_size
-    obs = torch.as_tensor(d_h.obs)
-    with torch.no_grad():
-        before_err = float(((trainer.learner.actor(obs) - 1.0) ** 2).mean())  # the participant steers +1
-    critic_before = [p.detach().clone() for p in trainer.learner.qf.parameters()]
-    d_l_before = trainer.buffers.d_l.all()
-    for _ in range(150):
-        trainer._bc_update()
-    with torch.no_grad():
-        after_err = float(((trainer.learner.actor(obs) - 1.0) ** 2).mean())
-    assert after_err < 0.5 * before_err
-    for p, q in zip(critic_before, trainer.learner.qf.parameters(), strict=True):
-        assert torch.equal(p, q)
-    d_l_after = trainer.buffers.d_l.all()
-    np.testing.assert_array_equal(d_l_before.rewards, d_l_after.rewards)
+def test_n_step_of_one_is_the_one_step_batch() -> None:
+    buf = learner_buffer(1, 1, 100)
+    _stretch(buf, 0.0, [0.0, -1.0, 0.0], last_done=0.0)
+    one = buf.sample(np.random.default_rng(3), 50)
+    n1, disc = buf.sample_n_step(np.random.default_rng(3), 50, 1, GAMMA)
+    for a, b in zip(one, n1, strict=True):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_allclose(disc, GAMMA)
 
 
-def test_bc_step_runs_only_when_the_option_is_on():
-    for weight, expect in ((0.0, False), (0.5, True)):
-        env = ChainEnv(length=12, danger=(5, 6, 7), seed=3)
-        trainer, loop, _ = build(env, small_config(options={"learner_bc_weight": weight}), gate=ScriptedGate(set(range(0, 400, 5))))
-        run_steps(trainer, loop, 200, train=False)
-        stats = trainer.train(2)
-        assert ("bc_loss" in stats.learner) is expect
+def test_n_step_does_not_wrap_past_the_ring_overwrite_point() -> None:
+    buf = learner_buffer(1, 1, 4)
+    _stretch(buf, 0.0, [0.0] * 6, last_done=0.0)  # holds 2..5 (states 2,3,4,5 -> 6); slot of 5 precedes 2's
+    got = _by_start(buf, 4)
+    assert got[5.0] == pytest.approx((0.0, 6.0, 0.0, GAMMA))  # the newest: its successor slot is the oldest
+    assert got[2.0] == pytest.approx((0.0, 6.0, 0.0, GAMMA**4))
 
 
-class _CoinGate(ScriptedGate):
-    """A takeover at the listed steps, flagged as epsilon-greedy exploration (not Eq. 1)."""
-
-    def decide(self, obs, agent_action, env_step):
-        d = super().decide(obs, agent_action, env_step)
-        return GateDecision(d.intervene, d.tendency, explored=d.intervene)
+def _trainer(**options: object) -> Trainer:
+    small = {"learning_starts": 8, "batch_size": 8}
+    cfg = with_overrides(AGSAConfig(), {"options": dict(options), "learner": small})
+    return Trainer(3, 2, cfg, get_condition("agsa"), seed=0)
 
 
-def test_an_exploratory_takeover_cuts_the_learner_trajectory_without_a_penalty():
-    env = ChainEnv(length=8, danger=(), seed=2)
-    for penalise, reward, done in ((False, 0.0, 0.0), (True, -1.0, 1.0)):
-        cfg = small_config(options={"explored_takeover_penalises_learner": penalise})
-        trainer, loop, _ = build(env, cfg, policy=FixedPolicy(0.5), gate=_CoinGate({2}))
-        while loop.stats.episodes_done < 1:
-            loop.advance()
-        d_l = trainer.buffers.d_l.all()
-        # 0->1, then the coin-flip takeover at step 2 completes the transition 1->2.
-        assert d_l.rewards[1] == reward and d_l.dones[1] == done
-        assert d_l.rewards.tolist().count(-1.0) == int(penalise)
+def _fill(tr: Trainer, n: int = 40) -> None:
+    rng = np.random.default_rng(1)
+    for k in range(n):
+        tr.buffers.d_l.append(
+            obs=rng.normal(size=3), actions=rng.uniform(-1, 1, 2), rewards=-1.0 if k % 7 == 6 else 0.0,
+            next_obs=rng.normal(size=3), dones=float(k % 7 == 6),
+        )
 
 
-def test_continuing_through_a_takeover_bootstraps_the_penalty_where_control_returns():
-    env = ChainEnv(length=10, danger=(), seed=2)
-    for option in (False, True):
-        trainer, loop, _ = build(env, small_config(options={"learner_continues_through_takeover": option}),
-                                 policy=FixedPolicy(0.5), gate=ScriptedGate({2}))
-        while loop.stats.episodes_done < 1:
-            loop.advance()
-        d_l = trainer.buffers.d_l.all()
-        assert d_l.rewards.tolist().count(-1.0) == 1
-        i = d_l.rewards.tolist().index(-1.0)
-        if option:
-            # (s_1, a_1) -> s_{2+T}: the cell where the participant hands back, not an end of trajectory.
-            assert d_l.dones[i] == 0.0 and ChainEnv.cell(d_l.next_obs[i]) == 2 + loop.T
-            assert ChainEnv.cell(d_l.obs[i + 1]) == 2 + loop.T  # the learner's next transition starts there
-        else:
-            assert d_l.dones[i] == 1.0 and ChainEnv.cell(d_l.next_obs[i]) == 2
+def test_learner_updates_per_step_multiplies_the_learner_steps_only() -> None:
+    one, four = _trainer(), _trainer(learner_updates_per_step=4)
+    for tr in (one, four):
+        _fill(tr)
+        tr.train(3)
+    assert one.learner.n_updates == 3 and four.learner.n_updates == 12
+    assert one.updates == four.updates == 3  # the trainer's (and the gate's) updates are unchanged
+
+
+def test_n_step_learner_trains_and_changes_the_critic() -> None:
+    tr = _trainer(learner_n_step=5)
+    _fill(tr)
+    before = [p.clone() for p in tr.learner.qf.parameters()]
+    tr.train(2)
+    assert any(not torch.equal(a, b) for a, b in zip(before, tr.learner.qf.parameters(), strict=True))
+
+
+def test_bad_learner_options_are_refused() -> None:
+    with pytest.raises(ConfigError, match="learner_n_step"):
+        _trainer(learner_n_step=0)
+    cfg = with_overrides(AGSAConfig(), {"options": {"learner_n_step": 3}})
+    with pytest.raises(ConfigError, match="relabels"):
+        Trainer(3, 2, cfg, get_condition("agsa-rpsi-as-rpi"), seed=0)
