@@ -104,6 +104,7 @@ def main() -> None:
                   flush=True)
         if step % args.eval_every == 0 or step == args.steps:
             evaluate(step)
+            obs = env.reset()  # switching back to the training block rebuilt the env; a new episode starts
     if args.csv:
         args.csv.parent.mkdir(parents=True, exist_ok=True)
         with args.csv.open("w", newline="") as fh:
