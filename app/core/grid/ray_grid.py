@@ -95,6 +95,11 @@ def start_ray(cfg: GridConfig, cells: int) -> str:
         ray.init(address=address, **common)
         return f"Ray cluster at {address} ({int(ray.cluster_resources().get('CPU', 0))} CPUs)"
     jobs = max(1, min(cfg.jobs or os.cpu_count() or 1, cells))
+    # Ray runs its workers at niceness 15; on a workstation shared with anything else (a second grid, a
+    # training run) the cells then get almost no CPU — measured: a PVP cell at 1 step/s beside seven
+    # normal-priority runs. A grid started here is the user's own job: normal priority, as the old pool
+    # had. (A cluster keeps its own setting.) Read by the raylet at start, hence the environment.
+    os.environ.setdefault("RAY_worker_niceness", "0")
     # address="local": always a new instance owned by this grid, never one found running on the machine.
     ray.init(address="local", num_cpus=jobs * cfg.cpus_per_cell, num_gpus=0, include_dashboard=False, **common)
     return f"local Ray with {jobs * cfg.cpus_per_cell} CPUs ({jobs} cells at a time)"

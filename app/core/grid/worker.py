@@ -36,7 +36,7 @@ def run_cell(cell: Cell, settings: dict[str, Any], out: str, torch_threads: int,
     folder.mkdir(parents=True, exist_ok=True)
     # Before anything slow: the driver shows the cell as running from here, and this pid is the
     # one to kill to test a lost worker (tests/app/grid/test_ray_grid.py).
-    info = {"pid": os.getpid(), "host": socket.gethostname(), "started": time.time()}
+    info = {"pid": os.getpid(), "host": socket.gethostname(), "started": time.time(), "niceness": os.nice(0)}
     tmp = folder / f".{WORKER_FILE}.tmp"
     tmp.write_text(json.dumps(info))
     os.replace(tmp, folder / WORKER_FILE)

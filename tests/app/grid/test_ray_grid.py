@@ -121,7 +121,11 @@ def test_grid_on_local_ray_writes_the_table_and_a_rerun_skips_its_cells(clean_gr
     for cond in ("agsa", "pvp"):
         cell = out / "cells" / f"{cond}__expert-medium__s0"
         assert json.loads((cell / "metrics.json").read_text())["env_steps"] == STEPS
-        pids.add(json.loads((cell / "worker.json").read_text())["pid"])
+        worker = json.loads((cell / "worker.json").read_text())
+        pids.add(worker["pid"])
+        # The local Ray's cells run at the grid's own priority, not Ray's default niceness of 15, which
+        # starves them beside any other job on the machine.
+        assert worker["niceness"] == os.nice(0)
     assert len(pids) == 2  # a worker process of its own per cell (max_calls=1)
     # The study database is the driver's: one simulated participant per cell, none written by a cell.
     assert not list((out / "cells").glob("*/study.sqlite"))
