@@ -19,8 +19,9 @@ PREFERENCE_ANSWERS = (0.0, 0.5, 1.0)
 
 
 class ImperfectParticipant:
-    """Seeded RNGs, fatigue and the noisy answers; subclasses give ``takeover_needed``, ``true_preference``
-    and how they act. ``profile`` needs eval_accuracy, preference_noise and fatigue_per_1k_steps."""
+    """Seeded RNGs, fatigue, the noisy answers and the segment-reward preference; subclasses give
+    ``takeover_needed`` and how they act. ``profile`` needs eval_accuracy, preference_noise,
+    fatigue_per_1k_steps and preference_tie_margin."""
 
     profile: Any
 
@@ -38,7 +39,16 @@ class ImperfectParticipant:
         raise NotImplementedError
 
     def true_preference(self, current: Segment, previous: Segment) -> float:
-        raise NotImplementedError
+        """Ground truth: the segment with the larger environment return is better; within the profile's
+        ``preference_tie_margin`` they are equal (0.5). The same rule for both kinds of participant."""
+        diff = float(np.sum(current.env_rewards) - np.sum(previous.env_rewards))
+        m = self.profile.preference_tie_margin
+        return 1.0 if diff > m else (0.0 if diff < -m else 0.5)
+
+    def begin_episode(self) -> None:
+        """A new episode: no action is still on its way to the car."""
+        self._queue.clear()
+        self._last_act_step = -10
 
     # -- imperfections ------------------------------------------------------------------
     def fatigue(self, env_step: int) -> float:

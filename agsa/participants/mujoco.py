@@ -41,7 +41,7 @@ import torch
 
 from agsa.config import ConfigError
 from agsa.nets import GaussianActor, TwinCritic
-from agsa.participants.base import DriveContext, GroundTruth, Segment
+from agsa.participants.base import DriveContext, GroundTruth
 from agsa.participants.imperfect import ImperfectParticipant
 
 MUJOCO_PROFILES_FILE = Path(__file__).with_name("mujoco_profiles.toml")
@@ -166,16 +166,7 @@ class MujocoParticipant(ImperfectParticipant):
         """Appendix C.1: the expert's action is worth more than the learner's under the expert's Q^pi."""
         return self.value_gap(ctx.obs, ctx.agent_action) > self.profile.value_margin
 
-    def true_preference(self, current: Segment, previous: Segment) -> float:
-        diff = float(np.sum(current.env_rewards) - np.sum(previous.env_rewards))
-        m = self.profile.preference_tie_margin
-        return 1.0 if diff > m else (0.0 if diff < -m else 0.5)
-
-    # -- Participant protocol -------------------------------------------------------------
-    def begin_episode(self) -> None:
-        self._queue.clear()
-        self._last_act_step = -10
-
+    # -- Participant protocol (true_preference, begin_episode: ImperfectParticipant) --------------
     def act(self, ctx: DriveContext) -> np.ndarray:
         mean = self.expert.action(ctx.obs).astype(np.float64)
         d = self.profile.reaction_delay

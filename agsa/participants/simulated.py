@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from agsa.config import ConfigError
-from agsa.participants.base import DriveContext, GroundTruth, Segment
+from agsa.participants.base import DriveContext, GroundTruth
 from agsa.participants.danger import DangerJudge
 from agsa.participants.expert import action_tail_probability, expert_distribution
 from agsa.participants.imperfect import ImperfectParticipant
@@ -138,16 +138,7 @@ class SimulatedParticipant(ImperfectParticipant):
         std = np.maximum(std, self.profile.judgement_std_floor)
         return action_tail_probability(ctx.agent_action, mean, std) < self.profile.takeover_threshold
 
-    def true_preference(self, current: Segment, previous: Segment) -> float:
-        diff = float(np.sum(current.env_rewards) - np.sum(previous.env_rewards))
-        m = self.profile.preference_tie_margin
-        return 1.0 if diff > m else (0.0 if diff < -m else 0.5)
-
-    # -- Participant protocol -------------------------------------------------------------
-    def begin_episode(self) -> None:
-        self._queue.clear()
-        self._last_act_step = -10
-
+    # -- Participant protocol (true_preference, begin_episode: ImperfectParticipant) --------------
     def act(self, ctx: DriveContext) -> np.ndarray:
         mean, _ = expert_distribution(ctx.env.vehicle)
         d = self.profile.reaction_delay

@@ -87,7 +87,43 @@ def canonical_physics(env: Any) -> None:
         body.clearForces()
 
 
-class DrivingEnv:
+class SeedBlockAdapter:
+    """What every simulator adapter shares: its spaces, read from the wrapped Gymnasium env ``_env``, and
+    the next episode's seed from the config's training or test block (``cfg``, ``split``, ``_rng``,
+    ``_test_cursor``). DrivingEnv (MetaDrive) and MujocoEnv build on it."""
+
+    cfg: EnvConfig
+    _env: Any
+    _rng: np.random.Generator
+    _test_cursor: int
+    split: Split
+
+    def _block(self, split: Split) -> MapBlock:
+        return self.cfg.train_maps if split == "train" else self.cfg.test_maps
+
+    @property
+    def observation_space(self) -> Any:
+        return self._env.observation_space
+
+    @property
+    def action_space(self) -> Any:
+        return self._env.action_space
+
+    @property
+    def obs_dim(self) -> int:
+        return int(np.prod(self._env.observation_space.shape))
+
+    @property
+    def act_dim(self) -> int:
+        return int(np.prod(self._env.action_space.shape))
+
+    def next_seed(self) -> int:
+        """Training maps: a seeded random map of the block. Test maps: the block in order."""
+        seed, self._test_cursor = episode_seed(self._block(self.split), self.split, self._rng, self._test_cursor)
+        return seed
+
+
+class DrivingEnv(SeedBlockAdapter):
     """SafeMetaDriveEnv on a training or test map block, physics-only unless 3-D assets exist."""
 
     def __init__(self, cfg: EnvConfig, split: Split = "train", seed: int = 0) -> None:
@@ -109,9 +145,6 @@ class DrivingEnv:
         self.use_split(split)
 
     # -- construction ---------------------------------------------------------------
-    def _block(self, split: Split) -> MapBlock:
-        return self.cfg.train_maps if split == "train" else self.cfg.test_maps
-
     def use_split(self, split: Split) -> None:
         """Switch to the training or the test maps (rebuilds the simulator if needed)."""
         if split == self._split and self._env is not None:
@@ -142,21 +175,6 @@ class DrivingEnv:
         assert self._split is not None
         return self._split
 
-    @property
-    def observation_space(self) -> Any:
-        return self._env.observation_space
-
-    @property
-    def action_space(self) -> Any:
-        return self._env.action_space
-
-    @property
-    def obs_dim(self) -> int:
-        return int(np.prod(self._env.observation_space.shape))
-
-    @property
-    def act_dim(self) -> int:
-        return int(np.prod(self._env.action_space.shape))
 
     @property
     def vehicle(self) -> Any:
@@ -164,11 +182,6 @@ class DrivingEnv:
         return self._env.agent
 
     # -- episodes ---------------------------------------------------------------------
-    def next_seed(self) -> int:
-        """Training maps: a seeded random map of the block. Test maps: the block in order."""
-        seed, self._test_cursor = episode_seed(self._block(self.split), self.split, self._rng, self._test_cursor)
-        return seed
-
     def reset(self, map_seed: int | None = None) -> np.ndarray:
         self.map_seed = self.next_seed() if map_seed is None else int(map_seed)
         obs, _ = self._env.reset(seed=self.map_seed)

@@ -22,12 +22,12 @@ from typing import Any
 
 import numpy as np
 
-from agsa.config import ConfigError, EnvConfig, MapBlock
+from agsa.config import ConfigError, EnvConfig
 from agsa.sim.d4rl import normalized_score
-from agsa.sim.env import Split, StepResult, episode_seed
+from agsa.sim.env import SeedBlockAdapter, Split, StepResult
 
 
-class MujocoEnv:
+class MujocoEnv(SeedBlockAdapter):
     """One Gymnasium MuJoCo env (``EnvConfig.gym_id``) with the time limit ``EnvConfig.horizon``."""
 
     def __init__(self, cfg: EnvConfig, split: Split = "train", seed: int = 0) -> None:
@@ -50,9 +50,6 @@ class MujocoEnv:
         self.has_3d = False
 
     # -- the adapter interface ----------------------------------------------------------
-    def _block(self, split: Split) -> MapBlock:
-        return self.cfg.train_maps if split == "train" else self.cfg.test_maps
-
     def use_split(self, split: Split) -> None:
         """Switch between the training and the test seed blocks (the test block restarts in order)."""
         if split != self._split:
@@ -62,26 +59,6 @@ class MujocoEnv:
     @property
     def split(self) -> Split:
         return self._split
-
-    @property
-    def observation_space(self) -> Any:
-        return self._env.observation_space
-
-    @property
-    def action_space(self) -> Any:
-        return self._env.action_space
-
-    @property
-    def obs_dim(self) -> int:
-        return int(np.prod(self._env.observation_space.shape))
-
-    @property
-    def act_dim(self) -> int:
-        return int(np.prod(self._env.action_space.shape))
-
-    def next_seed(self) -> int:
-        seed, self._test_cursor = episode_seed(self._block(self.split), self.split, self._rng, self._test_cursor)
-        return seed
 
     def reset(self, map_seed: int | None = None) -> np.ndarray:
         self.map_seed = self.next_seed() if map_seed is None else int(map_seed)
