@@ -132,6 +132,10 @@ class LearnerConfig(TDNetworkConfig):
     """TD3 target noise clip (TD3's default; not in Table 7)."""
     exploration_noise: float = 0.1
     """TD3 Gaussian exploration noise std while acting (TD3's default; not in Table 7)."""
+    critic_layer_norm: bool = False
+    """LayerNorm in the twin critics' hidden layers (not in the paper; RLPD's critic, Ball et al. 2023, which the
+    paper uses to train its experts). Off: Table 7's plain MLP. For the learner's sample efficiency at more updates
+    per env step (BENCHMARKS.md, "The learner's sample efficiency")."""
     sac_alpha: float | None = None
     """SAC entropy coefficient; None tunes it automatically (SAC's default; not in Table 7)."""
 

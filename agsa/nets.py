@@ -13,12 +13,16 @@ import torch
 from torch import nn
 
 
-def mlp(in_dim: int, out_dim: int, hidden: Sequence[int]) -> nn.Sequential:
-    """in_dim -> hidden... -> out_dim with ReLU between layers and a linear output."""
+def mlp(in_dim: int, out_dim: int, hidden: Sequence[int], layer_norm: bool = False) -> nn.Sequential:
+    """in_dim -> hidden... -> out_dim with ReLU between layers and a linear output.
+
+    ``layer_norm`` puts a LayerNorm between each hidden Linear and its ReLU (RLPD's critic, Ball et al.
+    2023: it keeps the critic's values bounded where many updates per env step would make them diverge).
+    """
     layers: list[nn.Module] = []
     last = in_dim
     for width in hidden:
-        layers += [nn.Linear(last, width), nn.ReLU()]
+        layers += [nn.Linear(last, width), *([nn.LayerNorm(width)] if layer_norm else []), nn.ReLU()]
         last = width
     layers.append(nn.Linear(last, out_dim))
     return nn.Sequential(*layers)
@@ -72,10 +76,10 @@ class GaussianActor(nn.Module):
 class TwinCritic(nn.Module):
     """Q_1(s, a), Q_2(s, a) for clipped double-Q learning (TD3 and SAC)."""
 
-    def __init__(self, obs_dim: int, act_dim: int, hidden: Sequence[int]) -> None:
+    def __init__(self, obs_dim: int, act_dim: int, hidden: Sequence[int], layer_norm: bool = False) -> None:
         super().__init__()
-        self.q1 = mlp(obs_dim + act_dim, 1, hidden)
-        self.q2 = mlp(obs_dim + act_dim, 1, hidden)
+        self.q1 = mlp(obs_dim + act_dim, 1, hidden, layer_norm)
+        self.q2 = mlp(obs_dim + act_dim, 1, hidden, layer_norm)
 
     def forward(self, obs: torch.Tensor, act: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         x = torch.cat([obs, act], dim=-1)

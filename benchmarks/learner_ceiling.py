@@ -14,13 +14,14 @@ It prints the learner alone on the protocol's held-out test maps every ``--eval-
 route completion, cost) and writes them to ``--csv``. A benchmark, not a test:
 
     PYTHONPATH=. .venv/bin/python benchmarks/learner_ceiling.py --reward env --steps 20000 \
-        --csv runs/ceiling-env.csv [--n-step 5] [--learner-updates 4] [--seed 0]
+        --csv runs/ceiling-env.csv [--n-step 5] [--learner-updates 4] [--critic-layer-norm] [--seed 0]
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import time
 from pathlib import Path
 
@@ -45,6 +46,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--n-step", type=int, default=1, help="n-step returns (options.learner_n_step)")
     ap.add_argument("--learner-updates", type=int, default=1, help="learner updates per env step")
+    ap.add_argument("--critic-layer-norm", action="store_true", help="LayerNorm critic (learner.critic_layer_norm)")
     ap.add_argument("--protocol", default=str(REPO / "study_protocols" / "benchmark.toml"))
     ap.add_argument("--condition", default="agsa", help="whose learner settings to take from the protocol")
     ap.add_argument("--csv", type=Path, default=None)
@@ -53,7 +55,7 @@ def main() -> None:
     torch.set_num_threads(1)  # two of these share the 2-core machine
     proto = load_protocol(args.protocol)
     env_cfg, cfg = proto.env_config(), proto.agsa_config(args.condition)
-    lc = cfg.learner
+    lc = dataclasses.replace(cfg.learner, critic_layer_norm=args.critic_layer_norm or cfg.learner.critic_layer_norm)
     env = make_env(env_cfg, "train", seed=args.seed)
     obs_dim, act_dim = env.obs_dim, env.act_dim
     torch.manual_seed(args.seed)
@@ -64,7 +66,7 @@ def main() -> None:
     rng = np.random.default_rng([args.seed, 2])
     rows: list[dict[str, float]] = []
     print(f"learner {lc.algo}, reward {args.reward}, n-step {args.n_step}, learner updates/step "
-          f"{args.learner_updates}, {args.steps} steps, seed {args.seed}")
+          f"{args.learner_updates}, critic LayerNorm {lc.critic_layer_norm}, {args.steps} steps, seed {args.seed}")
 
     def evaluate(step: int) -> None:
         policy.load_weights(learner.publish())

@@ -31,7 +31,8 @@ def summarise(path: str) -> None:
     data = {k: torch.as_tensor(np.asarray(v)[:n]) for k, v in d_l["data"].items()}
     obs_dim, act_dim = data["obs"].shape[1], data["actions"].shape[1]
     hidden = tuple(w.shape[0] for k, w in tr["learner"]["actor"].items() if k.endswith("weight"))[:-1]
-    qf = TwinCritic(obs_dim, act_dim, hidden)
+    layer_norm = "q1.1.weight" in tr["learner"]["qf"]  # q1.1 is a LayerNorm (a ReLU has no weight) with critic_layer_norm
+    qf = TwinCritic(obs_dim, act_dim, hidden, layer_norm)
     qf.load_state_dict(tr["learner"]["qf"])
     actor = DeterministicActor(obs_dim, act_dim, hidden)
     actor.load_state_dict(tr["learner"]["actor"])

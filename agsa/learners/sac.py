@@ -39,7 +39,7 @@ class SAC:
         self.cfg = cfg
         self.generator = generator
         self.actor = GaussianActor(obs_dim, act_dim, cfg.hidden)
-        self.qf = TwinCritic(obs_dim, act_dim, cfg.hidden)
+        self.qf = TwinCritic(obs_dim, act_dim, cfg.hidden, cfg.critic_layer_norm)
         self.qf_target = copy.deepcopy(self.qf)
         self.q_optimizer = adamw(self.qf, cfg.lr, cfg.weight_decay)
         self.actor_optimizer = adamw(self.actor, cfg.lr, cfg.weight_decay)

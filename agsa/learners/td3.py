@@ -41,7 +41,7 @@ class TD3:
         self.generator = generator
         self.act_dim = act_dim
         self.actor = DeterministicActor(obs_dim, act_dim, cfg.hidden)
-        self.qf = TwinCritic(obs_dim, act_dim, cfg.hidden)
+        self.qf = TwinCritic(obs_dim, act_dim, cfg.hidden, cfg.critic_layer_norm)
         self.target_actor = copy.deepcopy(self.actor)
         self.qf_target = copy.deepcopy(self.qf)
         self.q_optimizer = adamw(self.qf, cfg.lr, cfg.weight_decay)

@@ -1,4 +1,4 @@
-"""TD3 and SAC learn: on a one-step problem with a known best action they move towards it."""
+"""TD3 and SAC learn: on a one-step problem with a known best action they move towards it (with either critic)."""
 
 from __future__ import annotations
 
@@ -10,11 +10,13 @@ from agsa.config import LearnerConfig
 from agsa.learners import build_learner, build_policy
 
 
+@pytest.mark.parametrize("layer_norm", [False, True], ids=["plain", "layernorm"])
 @pytest.mark.parametrize("algo", ["td3", "sac"])
-def test_learner_moves_towards_the_best_action(algo):
+def test_learner_moves_towards_the_best_action(algo, layer_norm):
     torch.manual_seed(0)
     rng = np.random.default_rng(0)
-    cfg = LearnerConfig(algo=algo, hidden=(32, 32), batch_size=64, lr=1e-3, sac_alpha=0.01 if algo == "sac" else None)
+    cfg = LearnerConfig(algo=algo, hidden=(32, 32), batch_size=64, lr=1e-3, sac_alpha=0.01 if algo == "sac" else None,
+                        critic_layer_norm=layer_norm)
     learner = build_learner(3, 1, cfg, torch.Generator().manual_seed(0))
     policy = build_policy(3, 1, cfg, np.random.default_rng(1))
     # One-step episodes (done = 1): r = -(a - 0.8 tanh(s_0))^2, so the best action depends on the state.
@@ -38,3 +40,17 @@ def test_learner_moves_towards_the_best_action(algo):
     assert err < 0.15 and err < before / 2, f"mean |a - a*| = {err:.2f} (untrained {before:.2f})"
     noisy = np.array([policy.act(test[0], explore=True)[0] for _ in range(20)])
     assert noisy.std() > 0 and np.all(np.abs(noisy) <= 1.0)  # exploration noise, within bounds
+
+
+def test_layer_norm_critic_normalises_each_hidden_layer_and_is_off_by_default():
+    plain = build_learner(3, 1, LearnerConfig(hidden=(16, 16)), torch.Generator().manual_seed(0))
+    assert not any(isinstance(m, torch.nn.LayerNorm) for m in plain.qf.modules())  # Table 7's MLP
+    ln = build_learner(3, 1, LearnerConfig(hidden=(16, 16), critic_layer_norm=True), torch.Generator().manual_seed(0))
+    norms = [m for m in ln.qf.q1 if isinstance(m, torch.nn.LayerNorm)]
+    assert len(norms) == 2 and not any(isinstance(m, torch.nn.LayerNorm) for m in ln.actor.modules())
+    # What the first hidden layer hands its ReLU: zero mean and unit variance over the features of each sample,
+    # whatever the scale of the input.
+    x = 100.0 * torch.randn(8, 4)
+    pre_relu = ln.qf.q1[1](ln.qf.q1[0](x))
+    assert torch.allclose(pre_relu.mean(-1), torch.zeros(8), atol=1e-4)
+    assert torch.allclose(pre_relu.var(-1, unbiased=False), torch.ones(8), atol=1e-2)
