@@ -204,8 +204,12 @@ def test_ctrl_c_stops_the_grid_cleanly_and_the_same_command_resumes_it(clean_gri
     protocol, clean, _ = clean_grid
     out = clean.parent / "interrupted"
     cell = out / "cells" / "pvp__expert-medium__s0"
+    # As a terminal's foreground job: SIGINT at its default. A test run started in the background by a
+    # non-interactive shell (nohup ... &) ignores SIGINT, the child would inherit that, and the grid would
+    # rightly run to its end.
     proc = subprocess.Popen(_cmd(protocol, out, "pvp"), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            env=_env(ray_tmp), cwd=ROOT, start_new_session=True)
+                            env=_env(ray_tmp), cwd=ROOT, start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         deadline = time.monotonic() + 300
         while not (cell / "checkpoint.pt").exists() and proc.poll() is None and time.monotonic() < deadline:
