@@ -227,7 +227,8 @@ def test_ctrl_c_stops_the_grid_cleanly_and_the_same_command_resumes_it(clean_gri
     r = subprocess.run(_cmd(protocol, out, "pvp"), capture_output=True, text=True, env=_env(ray_tmp), cwd=ROOT,
                        timeout=600)
     assert r.returncode == 0, r.stdout + r.stderr
-    assert "--resume" in (cell / "log.txt").read_text().split("$ main.py simulate")[2]
+    # The rerun's invocation is the log's last (Ray may have started a retry of the cancelled task before it stopped).
+    assert "--resume" in (cell / "log.txt").read_text().split("$ main.py simulate")[-1]
     ref = clean / "cells" / "pvp__expert-medium__s0"
     assert _comparable(json.loads((cell / "metrics.json").read_text())) == \
         _comparable(json.loads((ref / "metrics.json").read_text()))
