@@ -17,7 +17,7 @@ def mlp(in_dim: int, out_dim: int, hidden: Sequence[int], layer_norm: bool = Fal
     """in_dim -> hidden... -> out_dim with ReLU between layers and a linear output.
 
     ``layer_norm`` puts a LayerNorm between each hidden Linear and its ReLU (RLPD's critic, Ball et al.
-    2023: it keeps the critic's values bounded where many updates per env step would make them diverge).
+    2023, who use it against value divergence at many updates per env step; not measured here).
     """
     layers: list[nn.Module] = []
     last = in_dim
