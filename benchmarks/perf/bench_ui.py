@@ -40,6 +40,23 @@ def pct(xs, qs=(50, 95, 99)) -> str:
     return " / ".join(f"{np.percentile(a, q):.1f}" for q in qs)
 
 
+PREFILL = 300
+"""Random-action transitions put in D_l and D_h before a training run, so PVP's update (which waits for more
+than a batch in each buffer) trains from the first control step and every counted update is a real one."""
+
+
+def prefill(buffers, env, n: int, seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    obs = env.reset()
+    for _ in range(n):
+        a = rng.uniform(-1.0, 1.0, env.act_dim).astype(np.float32)
+        res = env.step(a)
+        buffers.d_l.append(obs=obs, actions=a, rewards=0.0, next_obs=res.obs, dones=float(res.terminated))
+        buffers.d_h.append(obs=obs, human_actions=a, agent_actions=a, next_obs=res.obs,
+                           dones=float(res.terminated), starts=0.0)
+        obs = env.reset() if res.terminated or res.truncated else res.obs
+
+
 def run_once(app, env, mode: str, steps: int, hz: float, seed: int) -> dict:
     """mode: 'off' | 'paced' (the app's block runner: updates_per_step per env step, weights published every
     BlockSchedule.publish_every env steps) | 'flat-out'."""
@@ -64,6 +81,8 @@ def run_once(app, env, mode: str, steps: int, hz: float, seed: int) -> dict:
                                                      "gating": {"learning_starts": 32}}))
     trainer = Trainer(env.obs_dim, env.act_dim, cfg, cond, seed)
     participant = ScreenParticipant()
+    if mode != "off":
+        prefill(trainer.buffers, env, PREFILL, seed)
     loop = InteractionLoop(env, trainer.make_agents(seed), trainer.buffers, cfg, participant, cond)
     kb = KeyboardDevice()
     kb.start()
@@ -71,10 +90,13 @@ def run_once(app, env, mode: str, steps: int, hz: float, seed: int) -> dict:
     screen.resize(1400, 900)
     screen.show()
     worker = thread = None
+    real = [0]
     if mode != "off":
         worker = TrainingWorker(trainer)
         thread = TrainingThread(worker)
         worker.sig_weights.connect(loop.load_weights)
+        # Count the updates that trained the learner (a call on too little data returns no stats).
+        worker.sig_progress.connect(lambda st: real.__setitem__(0, real[0] + (st.updates if st.learner else 0)))
         if mode == "flat-out":
             worker.add_budget(1e9)  # train as fast as possible: the worst case for the interface
         thread.start()
@@ -119,7 +141,8 @@ def run_once(app, env, mode: str, steps: int, hz: float, seed: int) -> dict:
         time.sleep(0.0005)
     c.finish()
     QTest.keyRelease(screen, Qt.Key_Space)
-    updates = worker.updates_done if worker else 0
+    app.processEvents()  # deliver the last progress signals
+    updates = real[0]
     if thread is not None:
         thread.stop()
     c.stop()
@@ -167,7 +190,7 @@ def main() -> int:
         ("key->action p50/95/max ms", lambda r: pct(r["lat"], (50, 95, 100))),
         ("key applied on step +k (max)", lambda r: f"{max(r['ticks_after'] or [0])} (n={len(r['lat'])})"),
         ("render ms p50/95", lambda r: pct(r["render"], (50, 95))),
-        ("gradient updates", lambda r: str(r["updates"])),
+        ("learner updates that trained", lambda r: str(r["updates"])),
         ("env steps / wall s", lambda r: f"{r['steps']} / {r['wall']:.1f}"),
     ]
     for name, f in rows:
@@ -176,6 +199,12 @@ def main() -> int:
     for m in MODES[1:]:
         ratio = np.percentile(results[m]["frame"], 95) / p95_off
         print(f"p95 frame interval ratio {m}/off: {ratio:.2f} (target <= 1.5)")
+    # Issue 23 item 3: the app trains paced (one update per env step on its worker thread, one torch thread).
+    p99_off = np.percentile(results["off"]["frame"], 99)
+    for m in MODES[1:]:
+        ratio = np.percentile(results[m]["frame"], 99) / p99_off
+        target = " (issue 23 target <= 1.2: the app's schedule)" if m == "paced" else " (stress case, not the app's)"
+        print(f"p99 frame interval ratio {m}/off: {ratio:.2f}{target}")
     return 0
 
 
