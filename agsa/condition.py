@@ -85,6 +85,11 @@ class Condition:
     monitored: bool | None = None
     """Does the participant watch every step, so that Table 4 counts every env step as human involvement?
     None = ``human_gated`` (PVP, RLIF, BC); GAIL: False, only its demonstrations involve the participant."""
+    takeover_ends_learner_trajectory: bool = True
+    """Algorithm 1 line 5: the learner's r_pi = -1 transition before a takeover is terminal (done = 1), its
+    trajectory ended there. False (RLIF): the -1 transition is bootstrapped at the state where the takeover
+    starts, as pd-perry/RLIF ``examples/train_rlif_main.py`` stores it with the step's own env mask. A fall
+    stays terminal either way."""
     records_transitions: bool = False
     """True: the loop writes every executed step with the env's reward and outcome to D_v (buffers.d_v), for
     learners that learn a value of the environment's outcomes (BCVA's goal-reaching rewards)."""

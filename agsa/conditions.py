@@ -153,6 +153,7 @@ BASELINES = [
         make_gate=None,
         make_gate_learner=f.no_gate_learner,
         make_learner=f.rlif_learner,
+        takeover_ends_learner_trajectory=False,
     ),
     Condition(
         "ensemble-dagger",

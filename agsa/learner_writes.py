@@ -2,7 +2,8 @@
 them (issue 24 item 4), so the state machine in agsa/loop.py reads as the algorithm.
 
 The learner's transition (s_{t-1}, a_{t-1}, s_t) is known only at the next decision: line 10 completes it
-with r_pi = 0, line 5 with r_pi = -1 and the learner's trajectory ended there (done = 1). The loop calls:
+with r_pi = 0, line 5 with r_pi = -1 and the learner's trajectory ended there (done = 1; RLIF: bootstrapped,
+``Condition.takeover_ends_learner_trajectory``). The loop calls:
 
 =================================  ===============================================================
 ``agent_stepped``                  the learner acted: its transition waits for the next decision
@@ -36,8 +37,10 @@ Pending = tuple[np.ndarray, np.ndarray, np.ndarray, bool, bool]
 class LearnerTransitions:
     """Writes D_l for one interaction loop; counts into the loop's stats (learner_transitions, learner_penalised)."""
 
-    def __init__(self, d_l: Any, options: OptionsConfig, stats: Any) -> None:
+    def __init__(self, d_l: Any, options: OptionsConfig, stats: Any, takeover_done: bool = True) -> None:
         self.d_l, self.options, self.stats = d_l, options, stats
+        self.takeover_done = takeover_done
+        """Line 5's done flag (Condition.takeover_ends_learner_trajectory; RLIF: False, bootstrapped)."""
         self.pending: Pending | None = None
 
     def agent_stepped(self, s: np.ndarray, a: np.ndarray, s_next: np.ndarray, terminated: bool, failed: bool) -> None:
@@ -65,7 +68,7 @@ class LearnerTransitions:
             self.pending = None
             return waiting
         else:
-            self.complete(r_pi=-1.0, done=True)  # line 5
+            self.complete(r_pi=-1.0, done=self.takeover_done)  # line 5
         return None
 
     def control_returns(self, waiting: tuple[np.ndarray, np.ndarray] | None, next_obs: np.ndarray,

@@ -209,7 +209,8 @@ class InteractionLoop:
         self.obs: np.ndarray | None = None
         self.previous_intervene = False
         self.needs_reset = True
-        self.d_l_writes = LearnerTransitions(buffers.d_l, cfg.options, self.stats)
+        self.d_l_writes = LearnerTransitions(
+            buffers.d_l, cfg.options, self.stats, takeover_done=condition.takeover_ends_learner_trajectory)
         """D_l's writes (lines 5 and 10 and the options that change them; agsa/learner_writes.py)."""
         self._slow_steps = 0
         """Consecutive slow agent steps (option ``stagnation_as_failure``)."""

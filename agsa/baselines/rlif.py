@@ -8,8 +8,10 @@ dataset, half of each batch); with no offline data here, the participant's own t
 play that part, reward 0 (``rlif_train_on_human``; False keeps only the agent's).
 
 In the loop, D_l already holds the agent's transitions with r = -1 before a takeover (AGSA's Eq. 4
-and RLIF's rule coincide for a human-gated takeover); ``RLIFLearner`` only undoes D_l's done = 1 on
-those transitions and mixes in D_h.
+and RLIF's rule coincide for a human-gated takeover), not terminal (the condition's
+``takeover_ends_learner_trajectory = False``); ``RLIFLearner`` mixes in D_h. A fall stays terminal, also when
+``fall_handling = "failure-as-takeover"`` gives it r = -1 (until 2026-12-20 the sampler undid done = 1 on
+every r = -1 transition, so such a fall was bootstrapped as if the episode went on).
 """
 
 from __future__ import annotations
@@ -58,8 +60,7 @@ class RLIFLearner:
         parts = []
         if n - k_h:
             b = buffers.d_l.sample(rng, n - k_h)
-            # r = -1 marks the transition before a takeover; there the env did not terminate.
-            parts.append((b.obs, b.actions, b.rewards, b.next_obs, b.dones * (b.rewards == 0)))
+            parts.append((b.obs, b.actions, b.rewards, b.next_obs, b.dones))
         if k_h:
             h = buffers.d_h.sample(rng, k_h)
             parts.append((h.obs, h.human_actions, np.zeros(k_h, np.float32), h.next_obs, h.dones))

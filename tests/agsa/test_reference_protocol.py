@@ -19,7 +19,7 @@ from agsa.resolve import resolve_config
 from agsa.runner import fill_prior_data
 from agsa.sim.mujoco_env import MujocoEnv
 from app.core.protocol import load_protocol
-from tests.agsa.helpers import ChainEnv, FixedPolicy, ScriptedGate, build, small_config
+from tests.agsa.helpers import ChainEnv, ChainParticipant, FixedPolicy, ScriptedGate, build, small_config
 
 ROOT = Path(__file__).resolve().parents[2]
 HUMAN_GATED = Condition("test-human-gated", "participant decides", human_gated=True, make_gate=None,
@@ -182,3 +182,36 @@ def test_prior_data_needs_a_participant_with_a_reference_expert():
     env = ChainEnv()
     with pytest.raises(ConfigError, match="no reference expert"):
         fill_prior_data(env, ChainParticipant(env), Buffers(env.obs_dim, env.act_dim, 4, 100, 10, 10).d_l, 1)
+
+
+class WantsControlAt(ChainParticipant):
+    """Takes over only at the given cells (the chain's danger cells stay where the learner falls)."""
+
+    def __init__(self, env: ChainEnv, cells: set[int]) -> None:
+        super().__init__(env)
+        self.cells = cells
+
+    def wants_takeover(self, ctx: DriveContext) -> bool:
+        return ChainEnv.cell(ctx.obs) in self.cells
+
+
+def test_rlif_bootstraps_through_a_takeover_but_a_penalised_fall_stays_terminal():
+    # The participant takes over at cell 2 for exactly 4 steps (2..5); the learner acts at 6, 7 and falls at 8.
+    env = ChainEnv(length=12, danger=(2, 8), seed=0)
+    cfg = with_overrides(small_config(), {"intervention": {"mode": "fixed"},
+                                          "options": {"fall_handling": "failure-as-takeover"},
+                                          "baselines": {"rlif_train_on_human": False},
+                                          "learner": {"learning_starts": 1}})
+    trainer, loop, _ = build(env, cfg, condition="rlif", policy=FixedPolicy(-0.5),
+                             participant=WantsControlAt(env, {2}))
+    while loop.stats.episodes_done < 1:
+        loop.advance()
+    d_l = trainer.buffers.d_l.all()
+    assert [ChainEnv.cell(o) for o in d_l.obs] == [0, 1, 6, 7, 8]
+    assert d_l.rewards.tolist() == [0, -1, 0, 0, -1]
+    # The -1 before the takeover is bootstrapped (RLIF); the fall, also -1, ends the trajectory.
+    assert d_l.dones.tolist() == [0, 0, 0, 0, 1]
+    batch = trainer.learner.sample(trainer.buffers, np.random.default_rng(0))
+    rewards, dones = batch[2].numpy(), batch[4].numpy()
+    assert set(dones[rewards == -1].tolist()) == {0.0, 1.0}  # both kinds of -1 are sampled, each as stored
+    assert dones[rewards == 0].max() == 0.0
