@@ -1,0 +1,93 @@
+"""Does a trained gate ask where the judge would? The gate of a MuJoCo run's checkpoint against its participant's
+judge, on the states the run's own mixed control visits (issue 22, step 2: why the literal gate's takeovers
+teach the learner nothing).
+
+    PYTHONPATH=. .venv/bin/python experiments/gate_vs_judge.py /work/runs/hopper-ref-medium-agsa-s0 \
+        --protocol study_protocols/hopper_rlif.toml --decisions 3000 [--csv out.csv]
+
+The run's configuration is rebuilt from its run.json (the condition and every setting that differs from the
+defaults), its trainer from checkpoint.pt. Then the checkpoint's learner (sampling, as in training) and gate
+drive Hopper on the training reset seeds with the run's participant: at every agent step the gate decides by
+Eq. 1 (greedy: no epsilon), and the participant's judge gives its verdict on the learner's proposed action
+(``judge(ctx).needed``: before the 95/5 coin). A takeover by the gate hands control to the participant for T
+steps, as in the run. Printed: the judge's base rate over the decision states, the gate's ask rate, its
+precision P(needed | ask), its recall P(ask | needed), and a gate that asks at random at the same rate for scale
+(its precision is the base rate). RLIF's human-gated rule is the judge itself: its precision and recall are
+0.95 by the coin.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from agsa.checkpoint import load_checkpoint
+from agsa.conditions import get_condition
+from agsa.participants import DriveContext, make_participant
+from agsa.resolve import resolve_config
+from agsa.sim import make_env
+from agsa.trainer import Trainer
+from app.core.protocol import load_protocol
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("run", type=Path, help="a run folder with run.json and checkpoint.pt")
+    ap.add_argument("--protocol", type=Path, required=True, help="the run's protocol (its environment)")
+    ap.add_argument("--decisions", type=int, default=3000)
+    ap.add_argument("--seed", type=int, default=12345, help="reset seeds and the participant's stream")
+    ap.add_argument("--csv", type=Path, default=None, help="append one summary row here")
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    run = json.loads((args.run / "run.json").read_text())
+    resolved = resolve_config(run["condition"], ("run.json", run["settings"]))
+    env = make_env(load_protocol(args.protocol).env_config(), split="train", seed=args.seed)
+    trainer = Trainer(env.obs_dim, env.act_dim, resolved, get_condition(run["condition"]), run["seed"])
+    load_checkpoint(args.run / "checkpoint.pt", trainer)
+    agents = trainer.make_agents(args.seed)
+    agents.policy.load_weights(trainer.publish().policy)
+    agents.gate.load_weights(trainer.publish().gate)
+    participant = make_participant(run["participant"], seed=args.seed)
+    T = resolved.cfg.algorithm.takeover_steps
+    asks, needed = [], []
+    obs, step = env.reset(), 0
+    while len(asks) < args.decisions:
+        a = agents.policy.act(obs, explore=True)
+        decision = agents.gate.decide(obs, a, env_step=10**9)  # past any epsilon schedule: Eq. 1 alone
+        ctx = DriveContext(env=env, obs=obs, agent_action=a, env_step=step)
+        asks.append(bool(decision.intervene))
+        needed.append(bool(participant.judgement.judge(ctx).needed))
+        for _ in range(T if decision.intervene else 1):
+            act = participant.act(DriveContext(env=env, obs=obs, agent_action=a, env_step=step)) if decision.intervene else a
+            res = env.step(np.asarray(act, np.float32))
+            obs, step = res.obs, step + 1
+            if res.done:
+                obs = env.reset()
+                break
+    ask, need = np.array(asks), np.array(needed)
+    row = {
+        "run": args.run.name, "checkpoint_step": int(trainer.updates), "decisions": len(ask),
+        "judge_base_rate": need.mean(), "gate_ask_rate": ask.mean(),
+        "precision": need[ask].mean() if ask.any() else float("nan"),
+        "recall": ask[need].mean() if need.any() else float("nan"),
+        "random_gate_precision": need.mean(),
+    }
+    print("  ".join(f"{k} {v:.3f}" if isinstance(v, float) else f"{k} {v}" for k, v in row.items()))
+    if args.csv is not None:
+        new = not args.csv.exists()
+        with args.csv.open("a", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=list(row))
+            if new:
+                w.writeheader()
+            w.writerow({k: round(v, 4) if isinstance(v, float) else v for k, v in row.items()})
+    env.close()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
