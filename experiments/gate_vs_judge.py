@@ -12,8 +12,10 @@ Eq. 1 (greedy: no epsilon), and the participant's judge gives its verdict on the
 (``judge(ctx).needed``: before the 95/5 coin). A takeover by the gate hands control to the participant for T
 steps, as in the run. Printed: the judge's base rate over the decision states, the gate's ask rate, its
 precision P(needed | ask), its recall P(ask | needed), and a gate that asks at random at the same rate for scale
-(its precision is the base rate). RLIF's human-gated rule is the judge itself: its precision and recall are
-0.95 by the coin.
+(its precision is the base rate). A human-gated run (RLIF) asks by the participant's own rule (the judge, then the
+95/5 coin). And the learner's critic at the same states: its mean Q(s, a_learner), its mean Q(s, a_participant)
+(a sample of the participant's policy) and the share of states where it prefers the participant's action, i.e.
+whether what the learner was taught ranks the expert's action above its own, as the judge does.
 """
 
 from __future__ import annotations
@@ -51,19 +53,32 @@ def main() -> int:
     load_checkpoint(args.run / "checkpoint.pt", trainer)
     agents = trainer.make_agents(args.seed)
     agents.policy.load_weights(trainer.publish().policy)
-    agents.gate.load_weights(trainer.publish().gate)
+    if agents.gate is not None:
+        agents.gate.load_weights(trainer.publish().gate)
     participant = make_participant(run["participant"], seed=args.seed)
     T = resolved.cfg.algorithm.takeover_steps
-    asks, needed = [], []
+    critic = getattr(trainer.learner, "rl", trainer.learner).qf
+    human_gated = agents.gate is None
+    asks, needed, q_l, q_h = [], [], [], []
     obs, step = env.reset(), 0
     while len(asks) < args.decisions:
         a = agents.policy.act(obs, explore=True)
-        decision = agents.gate.decide(obs, a, env_step=10**9)  # past any epsilon schedule: Eq. 1 alone
         ctx = DriveContext(env=env, obs=obs, agent_action=a, env_step=step)
-        asks.append(bool(decision.intervene))
+        if human_gated:
+            intervene = bool(participant.wants_takeover(ctx))
+        else:  # past any epsilon schedule: Eq. 1 alone
+            intervene = bool(agents.gate.decide(obs, a, env_step=10**9).intervene)
+        asks.append(intervene)
         needed.append(bool(participant.judgement.judge(ctx).needed))
-        for _ in range(T if decision.intervene else 1):
-            act = participant.act(DriveContext(env=env, obs=obs, agent_action=a, env_step=step)) if decision.intervene else a
+        a_h = np.asarray(participant.act(ctx), np.float32)
+        with torch.no_grad():
+            x = torch.as_tensor(np.stack([obs, obs]), dtype=torch.float32)
+            q = critic(x, torch.as_tensor(np.stack([a, a_h]), dtype=torch.float32)).reshape(-1, 2).mean(0)
+        q_l.append(float(q[0]))
+        q_h.append(float(q[1]))
+        for k in range(T if intervene else 1):
+            act = (a_h if k == 0 else participant.act(DriveContext(env=env, obs=obs, agent_action=a, env_step=step))) \
+                if intervene else a
             res = env.step(np.asarray(act, np.float32))
             obs, step = res.obs, step + 1
             if res.done:
@@ -76,6 +91,8 @@ def main() -> int:
         "precision": need[ask].mean() if ask.any() else float("nan"),
         "recall": ask[need].mean() if need.any() else float("nan"),
         "random_gate_precision": need.mean(),
+        "critic_q_learner": float(np.mean(q_l)), "critic_q_participant": float(np.mean(q_h)),
+        "critic_prefers_participant": float(np.mean(np.array(q_h) > np.array(q_l))),
     }
     print("  ".join(f"{k} {v:.3f}" if isinstance(v, float) else f"{k} {v}" for k, v in row.items()))
     if args.csv is not None:

@@ -5,7 +5,9 @@ released curve readings, into a results folder.
 
 A finished run has learning_curve.csv; a running one has its curve in checkpoint.pt (``extra["curve"]``, the rows
 written at each evaluation), read without loading its networks. Writes OUT/table.csv (one row per run and
-evaluation), OUT/table.md and OUT/curves.png (D4RL-normalised return of the learner alone against env steps, with
+evaluation, with the gate's figures over the 10,000 steps before it from the run's train_log.csv: the share of
+takeovers the participant judged needed, the learner's mean stretch of control, the share of its D_l transitions
+penalised), OUT/table.md, OUT/curves.png and a copy of each run's run.json and train_log.csv in OUT/RUN/ (D4RL-normalised return of the learner alone against env steps, with
 RLIF's released readings at 20K and 50K as marks; references.md: Hopper, random interventions, UTD 15, 40 % expert
 about 35 / 57; Walker2d, value-based, UTD 1, 70 % expert about 36 / 84).
 """
@@ -15,6 +17,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import shutil
 from pathlib import Path
 
 import matplotlib
@@ -27,7 +30,26 @@ REFERENCE = {"Hopper (RLIF, random interventions, UTD 15, 40 % expert)": {20_000
              "Walker2d (RLIF, value-based, UTD 1, 70 % expert)": {20_000: 36, 50_000: 84}}
 """Approximate readings of pd-perry/RLIF's plots/ (references.md)."""
 FIELDS = ["run", "condition", "participant", "seed", "env_step", "normalized_return", "human_attention_rate",
-          "participant_share", "takeovers", "finished"]
+          "participant_share", "takeovers", "judged_needed", "mean_stretch", "penalised_share", "finished"]
+
+
+def window_figures(run: Path, lo: int, hi: int) -> dict[str, float | str]:
+    """Takeover-weighted share judged needed, stretch and penalised share over train_log rows in (lo, hi]."""
+    path = run / "train_log.csv"
+    if not path.exists():
+        return {"judged_needed": "", "mean_stretch": "", "penalised_share": ""}
+    with path.open() as fh:
+        rows = [r for r in csv.DictReader(fh) if lo < int(float(r["env_step"])) <= hi]
+
+    def weighted(key: str, weight: str) -> float | str:
+        pairs = [(float(r[key]), float(r[weight] or 0)) for r in rows if r.get(key) not in (None, "")]
+        total = sum(w for _, w in pairs)
+        return round(sum(v * w for v, w in pairs) / total, 3) if total else ""
+
+    return {"judged_needed": weighted("window_judged_needed", "window_takeovers"),
+            "mean_stretch": weighted("mean_stretch", "window_takeovers"),
+            "penalised_share": round(sum(float(r["window_penalised_share"] or 0) for r in rows) / len(rows), 3)
+            if rows else ""}
 
 
 def curve(run: Path) -> tuple[list[dict], bool, dict]:
@@ -50,6 +72,7 @@ def main() -> int:
     for run in args.runs:
         points, finished, ident = curve(run)
         xs, ys = [], []
+        last = 0
         for p in points:
             if p.get("test_normalized_return") in (None, ""):
                 continue
@@ -62,7 +85,9 @@ def main() -> int:
                          # the share of control steps the participant drove (Table 4's attention counts every step
                          # of a human-gated run: the participant watches throughout)
                          "participant_share": round(float(p["human_steps"]) / max(1, x), 3),
-                         "takeovers": int(float(p["takeovers"])), "finished": finished})
+                         "takeovers": int(float(p["takeovers"])), **window_figures(run, last, x),
+                         "finished": finished})
+            last = x
         ax.plot(xs, ys, marker="o", label=f"{ident['condition']} / {ident['participant']} s{ident['seed']}"
                 + ("" if finished else " (running)"))
     for (name, marks), style in zip(REFERENCE.items(), ("x", "+"), strict=True):
@@ -73,6 +98,12 @@ def main() -> int:
     ax.legend(fontsize=7)
     ax.grid(alpha=0.3)
     args.out.mkdir(parents=True, exist_ok=True)
+    for run in args.runs:
+        if run.resolve().parent != args.out.resolve():
+            (args.out / run.name).mkdir(exist_ok=True)
+            for name in ("run.json", "train_log.csv", "learning_curve.csv", "metrics.json"):
+                if (run / name).exists():
+                    shutil.copy2(run / name, args.out / run.name / name)
     fig.tight_layout()
     fig.savefig(args.out / "curves.png", dpi=120)
     with (args.out / "table.csv").open("w", newline="") as fh:
@@ -80,9 +111,11 @@ def main() -> int:
         w.writeheader()
         w.writerows(rows)
     lines = ["| run | env step | normalised return | human attention (Table 4) | participant's share of steps | "
-             "takeovers | finished |", "|---|---|---|---|---|---|---|"]
+             "takeovers | judged needed | learner's stretch | D_l penalised | finished |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     lines += [f"| {r['run']} | {r['env_step']} | {r['normalized_return']:.2f} | {r['human_attention_rate']:.2f} | "
-              f"{r['participant_share']:.2f} | {r['takeovers']} | {r['finished']} |" for r in rows]
+              f"{r['participant_share']:.2f} | {r['takeovers']} | {r['judged_needed']} | {r['mean_stretch']} | "
+              f"{r['penalised_share']} | {r['finished']} |" for r in rows]
     head = f"Commit {args.commit}. " if args.commit else ""
     (args.out / "table.md").write_text(head + "`experiments/reference_curves.py`; figure: curves.png.\n\n"
                                        + "\n".join(lines) + "\n")
