@@ -11,6 +11,7 @@ import argparse
 import logging
 import sys
 from pathlib import Path
+from typing import Any
 
 from agsa.errors import UserError
 from app.core import cli_args
@@ -112,6 +113,34 @@ def check_inputs(args: argparse.Namespace) -> None:
     sim_profile(args)
 
 
+def quit_on_sigterm(window: Any, store: Any) -> Any:
+    """SIGTERM (``kill``, a process manager, a logout) ends the app as a confirmed quit does, without the
+    question: the running session is marked interrupted (resumable from the start screen), every thread and
+    timer stops, the database is flushed and closed, then the process exits at once with 143. Before, the app
+    went on running (a handler installed by a library never got a turn). Python runs a signal handler only
+    between bytecodes and Qt's event loop is C++, so a 200 ms timer gives the interpreter a turn. The exit
+    skips MetaDrive's and Qt's teardown (8-9 s measured, more than a container's 10 s grace period leaves once
+    the session is closed; nothing of the study's is in it). Returns that timer."""
+    import os
+    import signal
+
+    from PySide6.QtCore import QTimer
+
+    def terminate() -> None:
+        window.terminate()
+        store.close()
+        print(f"terminated (SIGTERM); the session is interrupted and resumable, everything recorded is in "
+              f"{store.path}", file=sys.stderr, flush=True)
+        sys.stdout.flush()
+        os._exit(143)
+
+    signal.signal(signal.SIGTERM, lambda _signum, _frame: QTimer.singleShot(0, terminate))
+    heartbeat = QTimer()
+    heartbeat.timeout.connect(lambda: None)
+    heartbeat.start(200)
+    return heartbeat
+
+
 def run(args: argparse.Namespace) -> int:
     check_inputs(args)
     app, store, window, bot = build(args)
@@ -149,9 +178,11 @@ def run(args: argparse.Namespace) -> int:
             app.exit(1)
 
     sys.excepthook = excepthook
+    heartbeat = quit_on_sigterm(window, store)
     try:
         app.exec()
     finally:
+        heartbeat.stop()
         window.shutdown()
         store.close()
     if status.get("refused"):

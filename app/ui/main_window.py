@@ -353,6 +353,15 @@ class MainWindow(QMainWindow):
     def request_quit(self) -> None:
         self.close()
 
+    def terminate(self) -> None:
+        """Quit without asking (SIGTERM, app/ui/launch.py): the running session is marked interrupted, as a
+        confirmed quit marks it, and every timer and thread stops; the simulator is left to the process's end
+        (its close takes seconds and holds nothing of the study's)."""
+        if self.flow is not None and not self.flow.done:
+            self.flow.finish("interrupted")
+        self._env = None
+        self.shutdown()
+
     def closeEvent(self, event: QCloseEvent) -> None:  # noqa: N802 (Qt API)
         flow = self.flow
         if flow is not None and not flow.done:
