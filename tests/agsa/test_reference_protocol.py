@@ -84,6 +84,16 @@ def test_the_reference_protocol_resolves_to_the_references_settings():
     assert agsa.options.prior_expert_episodes == 0 and agsa.intervention == resolve_config("agsa").cfg.intervention
 
 
+def test_walker2d_reference_protocol_is_hoppers_but_for_the_environment_and_thresholds():
+    hopper = load_protocol(ROOT / "study_protocols" / "hopper_rlif.toml")
+    walker = load_protocol(ROOT / "study_protocols" / "walker2d_rlif.toml")
+    assert walker.env_config().gym_id == "Walker2d-v5" and hopper.env_config().gym_id == "Hopper-v5"
+    assert {c.name for c in walker.model.conditions} == {c.name for c in hopper.model.conditions} | {"bcva"}
+    for name in ("rlif", "agsa", "agsa-prior", "agsa-selective", "rlif-no-prior"):
+        assert walker.condition(name).resolved().cfg == hopper.condition(name).resolved().cfg, name
+    assert walker.condition("ensemble-dagger").resolved().cfg.baselines.ensemble_threshold == 0.1
+
+
 # -- the judge, on the shipped Hopper experts ----------------------------------------------------------------
 pytest.importorskip("mujoco")
 HOPPER = EnvConfig(kind="mujoco", gym_id="Hopper-v5", train_maps=MapBlock(0, 1000), test_maps=MapBlock(5000, 3))
