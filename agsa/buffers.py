@@ -241,16 +241,19 @@ def learner_buffer(obs_dim: int, act_dim: int, capacity: int) -> RingBuffer:
     return RingBuffer(spec, capacity, LearnerBatch)
 
 
-def gate_buffer(obs_dim: int, act_dim: int, seg_len: int, capacity: int) -> RingBuffer:
+def gate_buffer(obs_dim: int, act_dim: int, seg_len: int, capacity: int, gate_obs_dim: int | None = None) -> RingBuffer:
+    """D_g; ``obs``/``next_obs`` are the gate's input (``gate_obs_dim``: s with the learner's proposed action
+    appended under option ``gate_sees_action``, else s), the segment fields the states and actions r_psi scores."""
     f32 = np.float32
+    g_dim = obs_dim if gate_obs_dim is None else gate_obs_dim
     spec = {
-        "obs": ((obs_dim,), f32),
+        "obs": ((g_dim,), f32),
         "gate_actions": ((), np.int64),
         "eval_feedback": ((), f32),
         "seg_obs": ((seg_len, obs_dim), f32),
         "seg_actions": ((seg_len, act_dim), f32),
         "seg_mask": ((seg_len,), f32),
-        "next_obs": ((obs_dim,), f32),
+        "next_obs": ((g_dim,), f32),
         "dones": ((), f32),
         "steps": ((), f32),
         "failures": ((), f32),
@@ -327,10 +330,11 @@ class Buffers:
         learner_capacity: int,
         gate_capacity: int,
         pref_capacity: int,
+        gate_obs_dim: int | None = None,
     ) -> None:
         self.obs_dim, self.act_dim, self.seg_len = obs_dim, act_dim, seg_len
         self.d_l = learner_buffer(obs_dim, act_dim, learner_capacity)
-        self.d_g = gate_buffer(obs_dim, act_dim, seg_len, gate_capacity)
+        self.d_g = gate_buffer(obs_dim, act_dim, seg_len, gate_capacity, gate_obs_dim)
         self.d_p = preference_buffer(obs_dim, act_dim, seg_len, pref_capacity)
         self.d_h = human_buffer(obs_dim, act_dim, learner_capacity)
         self.d_t = takeover_label_buffer(obs_dim, act_dim, learner_capacity)

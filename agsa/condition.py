@@ -20,7 +20,7 @@ import numpy as np
 import torch
 
 from agsa.config import AGSAConfig
-from agsa.gating import Gate, GateLearner, ValueGate, ValueGateLearner
+from agsa.gating import Gate, GateLearner, ValueGate, ValueGateLearner, gate_input_dim
 from agsa.learners import ActingPolicy, Learner, build_learner, build_policy
 from agsa.reward_sources import LearnerRewardSource, PreferenceModelReward, ProxyReward
 
@@ -36,11 +36,11 @@ TakeoverRuleFactory = Callable[[AGSAConfig], TakeoverRule]
 
 
 def value_gate(obs_dim: int, act_dim: int, cfg: AGSAConfig, rng: np.random.Generator) -> Gate:
-    return ValueGate(obs_dim, cfg.gating, cfg.options, rng)
+    return ValueGate(gate_input_dim(obs_dim, act_dim, cfg), cfg.gating, cfg.options, rng)
 
 
 def value_gate_learner(obs_dim: int, act_dim: int, cfg: AGSAConfig) -> GateLearner:
-    return ValueGateLearner(obs_dim, cfg)
+    return ValueGateLearner(gate_input_dim(obs_dim, act_dim, cfg), cfg)
 
 
 def default_learner(obs_dim: int, act_dim: int, cfg: AGSAConfig, gen: torch.Generator) -> Learner:

@@ -341,6 +341,12 @@ class OptionsConfig:
     bootstrap_switch_every: int = 100
     """Not in the paper: gate decisions per drawn head, about one training episode here (~90 control steps),
     so a head's view of "ask here" is followed long enough to see where it leads."""
+    gate_sees_action: bool = False
+    """Not in the paper (its Q_g(s, a_g) sees the state only, §3.2): the gate's input is s_t with the learning
+    agent's proposed action at s_t appended, Q_g(s_t, a_t^pi, a_g); in D_g the next state carries the learner's
+    mean action there. Why: the participant judges the learner's action ("was this takeover needed" compares it
+    with the expert's), and a gate that sees only s can learn only how often the learner is bad there (in
+    RLIF's reference protocol its takeovers had precision 0.51 against a base rate of 0.41, BENCHMARKS.md)."""
     # -- the gate's takeover budget
     takeover_budget: float = 0.0
     """Not in the paper: besides Eq. 1, Q_g(s,1) - Q_g(s,0) must be in the top ``takeover_budget`` fraction of

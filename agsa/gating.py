@@ -101,6 +101,18 @@ def _expand_like(x: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
     return x[:, None].expand_as(like) if like.dim() == 2 else x
 
 
+def gate_input_dim(obs_dim: int, act_dim: int, cfg: AGSAConfig) -> int:
+    """Q_g's input width: s, or s and the learner's proposed action (option ``gate_sees_action``)."""
+    return obs_dim + act_dim if cfg.options.gate_sees_action else obs_dim
+
+
+def gate_input(obs: np.ndarray, agent_action: np.ndarray, options: OptionsConfig) -> np.ndarray:
+    """What Q_g sees at a decision: s_t, or s_t with a_t^pi appended (option ``gate_sees_action``)."""
+    if not options.gate_sees_action:
+        return obs
+    return np.concatenate([np.asarray(obs, np.float32).reshape(-1), np.asarray(agent_action, np.float32).reshape(-1)])
+
+
 def gate_network(obs_dim: int, net: GateConfig, options: OptionsConfig) -> torch.nn.Module:
     """Q_g: one network (paper), or K bootstrapped heads with priors (option ``bootstrap_heads``)."""
     if options.bootstrap_heads >= 2:
@@ -156,7 +168,7 @@ class ValueGate:
 
     def decide(self, obs: np.ndarray, agent_action: np.ndarray, env_step: int) -> GateDecision:
         self._draw_head()
-        q0, q1 = self.q_values(obs)
+        q0, q1 = self.q_values(gate_input(obs, agent_action, self.options))
         tendency = 1.0 / (1.0 + math.exp(-(q1 - q0)))
         threshold = self.budget_threshold()
         if self.options.takeover_budget > 0.0:

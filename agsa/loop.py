@@ -79,7 +79,7 @@ from agsa.events import (
     TakeoverRequested,
     TakeoverWithdrawn,
 )
-from agsa.gating import Gate, GateDecision
+from agsa.gating import Gate, GateDecision, gate_input
 from agsa.learner_writes import LearnerTransitions
 from agsa.learners.base import ActingPolicy
 from agsa.participants.base import DriveContext, GroundTruth, Participant, Segment
@@ -372,11 +372,11 @@ class InteractionLoop:
         res = self.env.step(a_pi)
         failed = is_failure(res) or self._stagnated(res)
         self.buffers.d_g.append(  # (s_t, 0, s_{t+1}, lambda r_psi(s_t, a_t))
-            obs=s_t,
+            obs=gate_input(s_t, a_pi, self.cfg.options),
             gate_actions=0,
             eval_feedback=0.0,
             **_segment_fields(s_t[None], a_pi[None], self.T),
-            next_obs=res.obs,
+            next_obs=self._gate_next(res.obs),
             dones=float(res.terminated),
             steps=1.0,
             failures=float(failed),  # option options.missed_takeover_penalty reads it
@@ -389,6 +389,13 @@ class InteractionLoop:
         if res.done:
             self.d_l_writes.episode_ends()
             self._end_episode(events, res, in_takeover=False)
+
+    def _gate_next(self, obs: np.ndarray) -> np.ndarray:
+        """D_g's next state as Q_g sees it: s', or s' with the learner's mean action there (option
+        ``gate_sees_action``; the mean, so the learner's exploration stream is not drawn from)."""
+        if not self.cfg.options.gate_sees_action:
+            return obs
+        return gate_input(obs, self.agents.policy.act(obs, explore=False), self.cfg.options)
 
     def _stagnated(self, res: Any) -> bool:
         """Option ``stagnation_as_failure``: the learner's ``stagnation_window_steps``-th slow step in a row."""
@@ -465,11 +472,11 @@ class InteractionLoop:
         # Human-gated segments last as long as the participant wants (often > T) and no gate learns from them.
         if not self.condition.human_gated:
             self.buffers.d_g.append(
-                obs=tk.start_obs,
+                obs=gate_input(tk.start_obs, tk.agent_action, self.cfg.options),
                 gate_actions=1,
                 eval_feedback=float(tk.evaluation or 0),
                 **_segment_fields(seg.obs_array(), seg.act_array(), self.T),
-                next_obs=tk.end_obs,
+                next_obs=self._gate_next(tk.end_obs),
                 dones=float(tk.terminated),
                 # bootstrap with gamma**(j+k) (see agsa/gating.py); j = 0 unless the alert was slowed
                 steps=float(tk.alert_steps + len(seg)),

@@ -20,6 +20,7 @@ from agsa.buffers import Buffers, LearnerBatch
 from agsa.conditions import Condition
 from agsa.config import AGSAConfig
 from agsa.errors import ConfigError
+from agsa.gating import gate_input_dim
 from agsa.learners.base import BehaviourCloningLearner, BufferLearner, LearnerBoundGate
 from agsa.loop import Agents
 from agsa.resolve import ResolvedConfig, as_resolved
@@ -76,6 +77,7 @@ class Trainer:
             cfg.learner.buffer_size,
             cfg.gating.buffer_size,
             cfg.reward_model.buffer_size,
+            gate_obs_dim=gate_input_dim(obs_dim, act_dim, cfg),
         )
         # Network initialisation draws from torch's global RNG: fork it so the run's seed alone
         # decides the initial weights and the caller's RNG is untouched.
