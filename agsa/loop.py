@@ -210,7 +210,7 @@ class InteractionLoop:
         self.previous_intervene = False
         self.needs_reset = True
         self.d_l_writes = LearnerTransitions(
-            buffers.d_l, cfg.options, self.stats, takeover_done=condition.takeover_ends_learner_trajectory)
+            buffers.d_l, cfg.options, self.stats, takeover_done=self.condition.takeover_ends_learner_trajectory)
         """D_l's writes (lines 5 and 10 and the options that change them; agsa/learner_writes.py)."""
         self._slow_steps = 0
         """Consecutive slow agent steps (option ``stagnation_as_failure``)."""
