@@ -47,9 +47,13 @@ def main() -> int:
     args = ap.parse_args()
     torch.set_num_threads(1)
     run = json.loads((args.run / "run.json").read_text())
-    resolved = resolve_config(run["condition"], ("run.json", run["settings"]))
-    env = make_env(load_protocol(args.protocol).env_config(), split="train", seed=args.seed)
-    trainer = Trainer(env.obs_dim, env.act_dim, resolved, get_condition(run["condition"]), run["seed"])
+    protocol = load_protocol(args.protocol)
+    # A protocol's own condition (e.g. agsa-prior) names its registry method; run.json holds the protocol's name.
+    names = {c.name for c in protocol.model.conditions}
+    method = protocol.condition(run["condition"]).method_name if run["condition"] in names else run["condition"]
+    resolved = resolve_config(method, ("run.json", run["settings"]))
+    env = make_env(protocol.env_config(), split="train", seed=args.seed)
+    trainer = Trainer(env.obs_dim, env.act_dim, resolved, get_condition(method), run["seed"])
     load_checkpoint(args.run / "checkpoint.pt", trainer)
     agents = trainer.make_agents(args.seed)
     agents.policy.load_weights(trainer.publish().policy)
