@@ -56,9 +56,10 @@ def main() -> int:
     trainer = Trainer(env.obs_dim, env.act_dim, resolved, get_condition(method), run["seed"])
     load_checkpoint(args.run / "checkpoint.pt", trainer)
     agents = trainer.make_agents(args.seed)
-    agents.policy.load_weights(trainer.publish().policy)
+    weights = trainer.publish()
+    agents.policy.load_weights(weights.policy)
     if agents.gate is not None:
-        agents.gate.load_weights(trainer.publish().gate)
+        agents.gate.load_weights(weights.gate)
     participant = make_participant(run["participant"], seed=args.seed)
     T = resolved.cfg.algorithm.takeover_steps
     critic = getattr(trainer.learner, "rl", trainer.learner).qf

@@ -33,13 +33,20 @@ FIELDS = ["run", "condition", "participant", "seed", "env_step", "normalized_ret
           "participant_share", "takeovers", "judged_needed", "mean_stretch", "penalised_share", "finished"]
 
 
-def window_figures(run: Path, lo: int, hi: int) -> dict[str, float | str]:
-    """Takeover-weighted share judged needed, stretch and penalised share over train_log rows in (lo, hi]."""
+def train_log(run: Path) -> list[dict[str, str]]:
+    """The run's train_log.csv rows (none if it has no log)."""
     path = run / "train_log.csv"
     if not path.exists():
-        return {"judged_needed": "", "mean_stretch": "", "penalised_share": ""}
+        return []
     with path.open() as fh:
-        rows = [r for r in csv.DictReader(fh) if lo < int(float(r["env_step"])) <= hi]
+        return list(csv.DictReader(fh))
+
+
+def window_figures(log: list[dict[str, str]], lo: int, hi: int) -> dict[str, float | str]:
+    """Takeover-weighted share judged needed, stretch and penalised share over train_log rows in (lo, hi]."""
+    rows = [r for r in log if lo < int(float(r["env_step"])) <= hi]
+    if not log:
+        return {"judged_needed": "", "mean_stretch": "", "penalised_share": ""}
 
     def weighted(key: str, weight: str) -> float | str:
         pairs = [(float(r[key]), float(r[weight] or 0)) for r in rows if r.get(key) not in (None, "")]
@@ -72,6 +79,7 @@ def main() -> int:
     for run in args.runs:
         points, finished, ident = curve(run)
         xs, ys = [], []
+        log = train_log(run)
         last = 0
         for p in points:
             if p.get("test_normalized_return") in (None, ""):
@@ -85,7 +93,7 @@ def main() -> int:
                          # the share of control steps the participant drove (Table 4's attention counts every step
                          # of a human-gated run: the participant watches throughout)
                          "participant_share": round(float(p["human_steps"]) / max(1, x), 3),
-                         "takeovers": int(float(p["takeovers"])), **window_figures(run, last, x),
+                         "takeovers": int(float(p["takeovers"])), **window_figures(log, last, x),
                          "finished": finished})
             last = x
         ax.plot(xs, ys, marker="o", label=f"{ident['condition']} / {ident['participant']} s{ident['seed']}"
