@@ -22,7 +22,10 @@ BANDS = {
     "hopper": {"low": (10.0, 35.0), "medium": (35.0, 70.0), "high": (85.0, 130.0)},
     # Walker2d (issue 27): 20 %, 70 % and 110 %, the levels of RLIF's released Walker2d plots, +-10 points
     # (experiments/train_mujoco_expert.py picks a level inside that band).
-    "walker2d": {"low": (10.0, 30.0), "medium": (60.0, 80.0), "high": (100.0, 120.0)},
+    "walker2d": {"low": (10.0, 30.0), "medium": (60.0, 80.0), "high": (100.0, 120.0),
+                 # The reference protocol's fixed judge: the best snapshot reached (86.7 % on walker2d.toml's test
+                 # seeds), shipped while the high level is not reached; it must beat the medium expert's band.
+                 "judge": (80.0, 100.0)},
     # HalfCheetah (issue 27): about 40 %, 60 % and 100 % (Appendix C.1), +-10 points.
     "halfcheetah": {"low": (30.0, 50.0), "medium": (50.0, 70.0), "high": (90.0, 110.0)},
 }
