@@ -106,9 +106,15 @@ class EnsembleCritic(nn.Module):
     """
 
     def __init__(self, obs_dim: int, act_dim: int, hidden: Sequence[int], n: int = 2,
-                 layer_norm: bool = False) -> None:
+                 layer_norm: bool = False, precision: str = "float32") -> None:
         super().__init__()
         self.n, self.layer_norm = int(n), bool(layer_norm)
+        if precision not in ("float32", "bfloat16"):
+            raise ValueError(f"critic precision must be float32 or bfloat16, got {precision!r}")
+        # bfloat16: the hidden layers compute in bf16 (the parameters stay float32 and are cast per forward, so
+        # the optimiser steps full-precision weights); the output layer is float32, because a Q of -50 in
+        # bfloat16 is resolved only to 0.25, coarser than the TD errors the critic learns from.
+        self.hidden_dtype = torch.bfloat16 if precision == "bfloat16" else None
         self.hidden = tuple(int(h) for h in hidden)
         members = [mlp(obs_dim + act_dim, 1, hidden, layer_norm) for _ in range(self.n)]
         linears = [[m for m in member if isinstance(m, nn.Linear)] for member in members]
@@ -127,14 +133,20 @@ class EnsembleCritic(nn.Module):
         x = torch.cat([obs, act], dim=-1)
         pick = slice(None) if members is None else members
         last = len(self.hidden)
-        h = x.unsqueeze(0)
+        low = self.hidden_dtype
+        h = x.unsqueeze(0) if low is None else x.unsqueeze(0).to(low)
         for i in range(last + 1):
             w, b = getattr(self, f"w{i}")[pick], getattr(self, f"b{i}")[pick]
+            if low is not None:
+                w, b = (w, b) if i == last else (w.to(low), b.to(low))
+                h = h.float() if i == last else h
             h = torch.baddbmm(b, h.expand(w.shape[0], -1, -1) if i == 0 else h, w.transpose(1, 2))
             if i < last:
                 if self.layer_norm:  # per-member gain and shift: F.layer_norm's affine is one for all members
-                    h = torch.addcmul(getattr(self, f"beta{i}")[pick], F.layer_norm(h, (h.shape[-1],)),
-                                      getattr(self, f"g{i}")[pick])
+                    g, beta = getattr(self, f"g{i}")[pick], getattr(self, f"beta{i}")[pick]
+                    if low is not None:
+                        g, beta = g.to(low), beta.to(low)
+                    h = torch.addcmul(beta, F.layer_norm(h, (h.shape[-1],)), g)
                 h = h.relu_()  # in place: the matmul's backward does not read its output
         return h
 

@@ -120,7 +120,7 @@ def build_critic(obs_dim: int, act_dim: int, cfg: LearnerConfig) -> EnsembleCrit
         raise ConfigError(f"learner.critic_ensemble_size must be >= 1 and 1 <= critic_target_subset <= it, got {n} and {m}")
     if cfg.sac_policy_delay < 1:
         raise ConfigError(f"learner.sac_policy_delay must be >= 1, got {cfg.sac_policy_delay}")
-    return EnsembleCritic(obs_dim, act_dim, cfg.hidden, n, cfg.critic_layer_norm)
+    return EnsembleCritic(obs_dim, act_dim, cfg.hidden, n, cfg.critic_layer_norm, cfg.critic_precision)
 
 
 def target_members(cfg: LearnerConfig, generator: torch.Generator) -> torch.Tensor | None:

@@ -233,6 +233,8 @@ CASES = [
     Case("rpsi-hopper", "rpsi", "hopper", {}),
     Case("rlpd2-hopper", "sac", "hopper", RLPD | {"critic_ensemble_size": 2}),
     Case("rlpd10-hopper", "sac", "hopper", RLPD),
+    # learner.critic_precision = bfloat16: its bound stays the float32 products' (the ratio then shows the gain).
+    Case("rlpd10-bf16-hopper", "sac", "hopper", RLPD | {"critic_precision": "bfloat16"}),
 ]
 
 
