@@ -4,6 +4,8 @@ tests run the shipped Hopper experts."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 from pathlib import Path
 
 import numpy as np
@@ -82,6 +84,11 @@ def test_the_reference_protocol_resolves_to_the_references_settings():
     assert ln.weight_decay == 0.0 and not cfg.baselines.rlif_train_on_human
     agsa = proto.condition("agsa").resolved().cfg
     assert agsa.options.prior_expert_episodes == 0 and agsa.intervention == resolve_config("agsa").cfg.intervention
+    # agsa-action-gate-mild is agsa-action-gate but for the charge of an unneeded takeover (-0.25, not -1).
+    gate, mild = (proto.condition(n).resolved().cfg for n in ("agsa-action-gate", "agsa-action-gate-mild"))
+    assert gate.options.gate_sees_action and gate.options.eval_centred
+    assert (mild.options.eval_centred, mild.options.unneeded_cost) == (False, 0.25)
+    assert replace(mild, options=replace(mild.options, eval_centred=True, unneeded_cost=0.0)) == gate
 
 
 def test_walker2d_reference_protocol_is_hoppers_but_for_the_environment_and_thresholds():
@@ -89,7 +96,8 @@ def test_walker2d_reference_protocol_is_hoppers_but_for_the_environment_and_thre
     walker = load_protocol(ROOT / "study_protocols" / "walker2d_rlif.toml")
     assert walker.env_config().gym_id == "Walker2d-v5" and hopper.env_config().gym_id == "Hopper-v5"
     assert {c.name for c in walker.model.conditions} == {c.name for c in hopper.model.conditions} | {"bcva"}
-    for name in ("rlif", "agsa", "agsa-prior", "agsa-selective", "rlif-no-prior"):
+    for name in ("rlif", "agsa", "agsa-prior", "agsa-selective", "agsa-action-gate", "agsa-action-gate-mild",
+                 "rlif-no-prior"):
         assert walker.condition(name).resolved().cfg == hopper.condition(name).resolved().cfg, name
     assert walker.condition("ensemble-dagger").resolved().cfg.baselines.ensemble_threshold == 0.1
 
