@@ -2,11 +2,12 @@
 profile's judgement calls "takeover needed", for actions of known quality.
 
     PYTHONPATH=. .venv/bin/python experiments/mujoco_judge_table.py --states 3000 --out docs/results/judge-mujoco
+    PYTHONPATH=. .venv/bin/python experiments/mujoco_judge_table.py --env walker2d --states 3000 --out docs/results/judge-walker2d
 
-States: those the high expert visits by its mean action on the training reset seeds (every 2nd step).
+States: those the top expert (Hopper's high one; Walker2d's fixed judge, the best snapshot reached) visits by its mean action on the training reset seeds (every 2nd step).
 Actions judged at each state:
 - ``untrained``: a sample of a freshly initialised SAC actor (the learner at step 0);
-- ``near-expert 0.1`` / ``0.3``: the high expert's mean action + N(0, sigma), clipped to [-1, 1];
+- ``near-expert 0.1`` / ``0.3``: the top expert's mean action + N(0, sigma), clipped to [-1, 1];
 - ``expert samples``: a sample of the profile's own expert's policy (what the participant does).
 The share is the judgement's verdict before any coin or profile error (``judge(ctx).needed``). A judge
 that separates calls many untrained actions needed and few near-expert ones.
@@ -26,13 +27,20 @@ from agsa.nets import GaussianActor
 from agsa.participants import DriveContext, make_participant
 from agsa.sim.mujoco_env import MujocoEnv
 
-PROFILES = ["hopper-low", "hopper-medium", "hopper-high", "hopper-low-rlif", "hopper-medium-rlif", "hopper-high-rlif"]
+FAMILIES = {
+    "hopper": ("Hopper-v5", "hopper-high",
+               ["hopper-low", "hopper-medium", "hopper-high", "hopper-low-rlif", "hopper-medium-rlif", "hopper-high-rlif"]),
+    "walker2d": ("Walker2d-v5", "walker2d-judge",
+                 ["walker2d-low", "walker2d-medium", "walker2d-judge", "walker2d-low-rlif", "walker2d-medium-rlif"]),
+}
+"""Per task: Gymnasium id, the top expert's profile (whose visited states are judged), the profiles in the table."""
 KINDS = ["untrained", "near-expert 0.1", "near-expert 0.3", "expert samples"]
 
 
-def visited_states(n: int, seed: int) -> list[np.ndarray]:
-    high = make_participant("hopper-high", seed=seed)
-    env = MujocoEnv(EnvConfig(kind="mujoco", gym_id="Hopper-v5", train_maps=MapBlock(0, 100_000),
+def visited_states(n: int, seed: int, env_name: str = "hopper") -> list[np.ndarray]:
+    gym_id, top, _ = FAMILIES[env_name]
+    high = make_participant(top, seed=seed)
+    env = MujocoEnv(EnvConfig(kind="mujoco", gym_id=gym_id, train_maps=MapBlock(0, 100_000),
                               test_maps=MapBlock(1_000_000, 50)), seed=seed)
     out: list[np.ndarray] = []
     obs, t, ep = env.reset(seed), 0, 0
@@ -50,18 +58,21 @@ def visited_states(n: int, seed: int) -> list[np.ndarray]:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--env", choices=sorted(FAMILIES), default="hopper")
     ap.add_argument("--states", type=int, default=3000)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args()
     torch.set_num_threads(1)
-    states = visited_states(args.states, args.seed)
-    high = make_participant("hopper-high", seed=args.seed).expert
+    _, top, profiles = FAMILIES[args.env]
+    states = visited_states(args.states, args.seed, args.env)
+    high = make_participant(top, seed=args.seed).expert
+    act_dim = high.action(states[0]).shape[0]
     torch.manual_seed(args.seed)
-    untrained = GaussianActor(states[0].shape[0], 3, (256, 256))
+    untrained = GaussianActor(states[0].shape[0], act_dim, (256, 256))
     rng = np.random.default_rng(args.seed)
     rows = []
-    for name in PROFILES:
+    for name in profiles:
         p = make_participant(name, seed=args.seed)
         shares = {}
         for kind in KINDS:
@@ -72,7 +83,7 @@ def main() -> int:
                         a = untrained.sample(torch.as_tensor(s, dtype=torch.float32)[None])[0][0].numpy()
                 elif kind.startswith("near-expert"):
                     sigma = float(kind.split()[1])
-                    a = np.clip(high.action(s) + rng.normal(0, sigma, 3), -1, 1).astype(np.float32)
+                    a = np.clip(high.action(s) + rng.normal(0, sigma, act_dim), -1, 1).astype(np.float32)
                 else:
                     a = p.expert.sample_action(s, rng)
                 ctx = DriveContext(env=None, obs=s, agent_action=a, env_step=i)  # type: ignore[arg-type]
@@ -90,7 +101,7 @@ def main() -> int:
         lines += [f"| `{r['profile']}` | {r['judgement']} | " + " | ".join(f"{r[k]:.2f}" for k in KINDS) + " |"
                   for r in rows]
         (args.out / "table.md").write_text(
-            f"Share of actions judged 'takeover needed' on {len(states)} states the high expert visits "
+            f"Share of actions judged 'takeover needed' on {len(states)} states `{top}` visits "
             f"(seed {args.seed}; `experiments/mujoco_judge_table.py`).\n\n" + "\n".join(lines) + "\n")
     return 0
 
