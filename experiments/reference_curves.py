@@ -98,7 +98,10 @@ def main() -> int:
             last = x
         ax.plot(xs, ys, marker="o", label=f"{ident['condition']} / {ident['participant']} s{ident['seed']}"
                 + ("" if finished else " (running)"))
+    tasks = {str(r["participant"]).split("-")[0] for r in rows}  # hopper-medium-rlif -> hopper
     for (name, marks), style in zip(REFERENCE.items(), ("x", "+"), strict=True):
+        if name.split()[0].lower() not in tasks:
+            continue  # only the readings of the runs' own task
         ax.plot(list(marks), list(marks.values()), linestyle="none", marker=style, markersize=10, color="k",
                 label=f"reference: {name}")
     ax.set_xlabel("env steps")
