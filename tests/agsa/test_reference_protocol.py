@@ -5,7 +5,6 @@ tests run the shipped Hopper experts."""
 from __future__ import annotations
 
 from dataclasses import replace
-
 from pathlib import Path
 
 import numpy as np
