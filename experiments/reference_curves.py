@@ -96,8 +96,8 @@ def main() -> int:
                          "takeovers": int(float(p["takeovers"])), **window_figures(log, last, x),
                          "finished": finished})
             last = x
-        ax.plot(xs, ys, marker="o", label=f"{ident['condition']} / {ident['participant']} s{ident['seed']}"
-                + ("" if finished else " (running)"))
+        # The folder's name: two runs of one condition, participant and seed differ in their --set items (TAG).
+        ax.plot(xs, ys, marker="o", label=run.name + ("" if finished else " (running)"))
     tasks = {str(r["participant"]).split("-")[0] for r in rows}  # hopper-medium-rlif -> hopper
     for (name, marks), style in zip(REFERENCE.items(), ("x", "+"), strict=True):
         if name.split()[0].lower() not in tasks:
