@@ -97,7 +97,7 @@ def main() -> int:
                          "finished": finished})
             last = x
         # The folder's name: two runs of one condition, participant and seed differ in their --set items (TAG).
-        ax.plot(xs, ys, marker="o", label=run.name + ("" if finished else " (running)"))
+        ax.plot(xs, ys, marker="o", label=run.name + ("" if finished else " (unfinished)"))
     tasks = {str(r["participant"]).split("-")[0] for r in rows}  # hopper-medium-rlif -> hopper
     for (name, marks), style in zip(REFERENCE.items(), ("x", "+"), strict=True):
         if name.split()[0].lower() not in tasks:
@@ -106,7 +106,7 @@ def main() -> int:
                 label=f"reference: {name}")
     ax.set_xlabel("env steps")
     ax.set_ylabel("D4RL-normalised return, learner alone")
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=7, loc="center right")
     ax.grid(alpha=0.3)
     args.out.mkdir(parents=True, exist_ok=True)
     for run in args.runs:
