@@ -181,7 +181,7 @@ class LearnerConfig(TDNetworkConfig):
     critic_precision: Literal["float32", "bfloat16"] = "float32"
     """Not in the paper, not in RLPD. The arithmetic of the critics' hidden layers (matmuls, LayerNorm, ReLU):
     ``bfloat16`` runs them in bfloat16 (the weights, their gradients, the optimiser and the output layer stay
-    float32), 1.5-1.7x faster for RLPD's 10 x (3 x 256) critic on a CPU with AMX/AVX-512 bf16 (BENCHMARKS.md,
+    float32): RLPD's 10 x (3 x 256) critic update 1.69x faster on a CPU with AMX/AVX-512 bf16 (BENCHMARKS.md,
     "bfloat16 critics"); values then differ from float32 by about 1 %. Off by default: a run's results are
     comparable only with runs at the same precision."""
 
