@@ -94,9 +94,9 @@ def test_walker2d_reference_protocol_is_hoppers_but_for_the_environment_and_thre
     hopper = load_protocol(ROOT / "study_protocols" / "hopper_rlif.toml")
     walker = load_protocol(ROOT / "study_protocols" / "walker2d_rlif.toml")
     assert walker.env_config().gym_id == "Walker2d-v5" and hopper.env_config().gym_id == "Hopper-v5"
-    assert {c.name for c in walker.model.conditions} == {c.name for c in hopper.model.conditions} | {"bcva"}
+    assert {c.name for c in walker.model.conditions} == {c.name for c in hopper.model.conditions}
     for name in ("rlif", "agsa", "agsa-prior", "agsa-selective", "agsa-action-gate", "agsa-action-gate-mild",
-                 "rlif-no-prior"):
+                 "rlif-no-prior", "bcva"):
         assert walker.condition(name).resolved().cfg == hopper.condition(name).resolved().cfg, name
     assert walker.condition("ensemble-dagger").resolved().cfg.baselines.ensemble_threshold == 0.1
 
