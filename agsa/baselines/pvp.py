@@ -44,6 +44,7 @@ import numpy as np
 import torch
 
 from agsa.config import BaselineConfig, ConfigError, LearnerConfig
+from agsa.learners.base import target_members
 from agsa.learners.td3 import TD3, TD3Policy
 
 PROXY_AVERAGING = ("reference", "per-sample")
@@ -213,8 +214,11 @@ class PVPLearner(TD3):
     def update_batch(self, batch: PVPBatch) -> dict[str, float]:
         cfg = self.cfg
         with torch.no_grad():
-            nq1, nq2 = self.qf_target(batch.next_obs, self.smoothed_target_action(batch.next_obs))
-            y = pvp_td_target(torch.min(nq1, nq2).squeeze(-1), batch.done, cfg.gamma)
+            # The minimum over the target critics TD3 draws (all of them for the twin critic, the reference's;
+            # M of N for learner.critic_ensemble_size = N, critic_target_subset = M).
+            nq = self.qf_target(batch.next_obs, self.smoothed_target_action(batch.next_obs),
+                                target_members(cfg, self.generator))
+            y = pvp_td_target(nq.min(0).values.squeeze(-1), batch.done, cfg.gamma)
         qb = [q.squeeze(-1) for q in self.qf(batch.obs, batch.action_behavior)]
         qn = [q.squeeze(-1) for q in self.qf(batch.obs, batch.action_novice)]
         stop_td = batch.stop_td if self.bcfg.pvp_stop_td_at_takeover_start else torch.ones_like(batch.stop_td)

@@ -80,11 +80,13 @@ def test_reference_proxy_averaging_is_the_takeover_share_times_the_batch_mse():
         pvp_critic_loss(qb, qn, torch.zeros(4), interv, no_td, 1.0, averaging="mean")
 
 
-@pytest.mark.parametrize("averaging", ["per-sample", "reference"])
-def test_pvp_learner_separates_participant_and_agent_actions(averaging):
+@pytest.mark.parametrize(("averaging", "critics"), [("per-sample", (2, 2)), ("reference", (2, 2)), ("reference", (4, 2))])
+def test_pvp_learner_separates_participant_and_agent_actions(averaging, critics):
+    """Also with an ensemble of 4 critics whose target is the min of a random 2 (learner.critic_ensemble_size)."""
     torch.manual_seed(0)
     rng = np.random.default_rng(0)
-    cfg = LearnerConfig(hidden=(32, 32), batch_size=64, learning_starts=1, lr=1e-3)
+    cfg = LearnerConfig(hidden=(32, 32), batch_size=64, learning_starts=1, lr=1e-3, critic_ensemble_size=critics[0],
+                        critic_target_subset=critics[1])
     learner = PVPLearner(4, 2, cfg, BaselineConfig(pvp_proxy_averaging=averaging), torch.Generator().manual_seed(0))
     n = 64
     a_h, a_n = torch.full((n, 2), 0.5), torch.full((n, 2), -0.5)
