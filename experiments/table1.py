@@ -262,16 +262,18 @@ def write_csv(cells: dict[tuple[str, str, str], list[dict]], path: Path) -> None
 
 
 def plot(runs: list[tuple[Path, dict]], out_png: Path) -> None:
+    """One row of three panels per domain (their scores are not comparable across domains)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
-    colours: dict[str, str] = {}
+    domains = [dm for dm in DOMAINS if any(domain_of(m) == dm for _, m in runs)] or ["(none)"]
+    fig, grid = plt.subplots(len(domains), 3, figsize=(15, 4.2 * len(domains)), squeeze=False)
+    colours: dict[str, str] = {}  # one colour per condition in every row, one line style per seed
     for d, m in runs:
-        label = f"{domain_of(m)} / {m['protocol_condition']} / {level_of(m['participant'])} / s{m['seed']}"
-        # One colour per condition, one line style per seed (the default cycle repeats after ten lines).
+        axes = grid[domains.index(domain_of(m))]
+        label = f"{m['protocol_condition']} / {level_of(m['participant'])} / s{m['seed']}"
         colour = colours.setdefault(m["protocol_condition"], f"C{len(colours)}")
         style = {"color": colour, "linestyle": ("-", "--", ":", "-.")[int(m["seed"]) % 4]}
         curve = read_csv(d / "learning_curve.csv")
@@ -283,15 +285,17 @@ def plot(runs: list[tuple[Path, dict]], out_png: Path) -> None:
         log = resumed_rows(read_csv(d / "train_log.csv"))
         axes[2].plot([fnum(r["env_step"]) for r in log], [fnum(r["window_attention_rate"]) for r in log], label=label,
                      linewidth=0.8, **style)
-    axes[0].set_xlabel("env steps")
-    axes[1].set_xlabel("human (participant) steps")
-    for ax in axes[:2]:
-        ax.set_ylabel("normalised return, learner alone")
-        ax.axhline(100.0, color="k", linewidth=0.5, linestyle=":")
-    axes[2].set_xlabel("env steps")
-    axes[2].set_ylabel("participant-controlled share of steps (per window)")
-    axes[2].set_ylim(-0.02, 1.02)
-    axes[0].legend(fontsize=7)
+    for domain, axes in zip(domains, grid):
+        axes[0].set_xlabel("env steps")
+        axes[1].set_xlabel("human (participant) steps")
+        for ax in axes[:2]:
+            ax.set_ylabel(f"{domain}: normalised return, learner alone")
+            ax.axhline(100.0, color="k", linewidth=0.5, linestyle=":")
+        axes[2].set_xlabel("env steps")
+        axes[2].set_ylabel("participant-controlled share (per window)")
+        axes[2].set_ylim(-0.02, 1.02)
+        if axes[0].lines:
+            axes[0].legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(out_png, dpi=90)
     plt.close(fig)
