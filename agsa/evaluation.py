@@ -8,7 +8,7 @@ the baseline the issue asks the learner to beat.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
 
@@ -47,6 +47,8 @@ class EvalSummary:
     success_rate_std: float | None
     route_completion: float
     route_completion_std: float | None
+    per_episode: tuple[EpisodeStats, ...] = field(default=(), compare=False, repr=False)
+    """The episodes themselves, in map order (test_episodes.csv); not part of ``as_dict``."""
 
     @staticmethod
     def of(stats: list[EpisodeStats]) -> EvalSummary:
@@ -60,10 +62,15 @@ class EvalSummary:
         c, cs = ms([s.episodic_cost for s in stats])
         k, ks = ms([float(s.success) for s in stats])
         rc, rcs = ms([s.route_completion for s in stats])
-        return EvalSummary(len(stats), r, rs, c, cs, k, ks, rc, rcs)
+        return EvalSummary(len(stats), r, rs, c, cs, k, ks, rc, rcs, tuple(stats))
 
     def as_dict(self) -> dict[str, float]:
-        return asdict(self)
+        """The summary's figures (metrics.json's "test", the participant-alone cache), without the episodes."""
+        return {f.name: getattr(self, f.name) for f in fields(self) if f.name != "per_episode"}
+
+    def episode_rows(self) -> list[dict[str, float]]:
+        """One dict per episode (EpisodeStats' fields), for test_episodes.csv."""
+        return [asdict(e) for e in self.per_episode]
 
 
 def run_episode(env: DrivingEnv, act: Callable[[np.ndarray, int], np.ndarray], map_seed: int) -> EpisodeStats:

@@ -6,7 +6,8 @@ It trains on the protocol's training maps with a simulated participant, evaluate
 learning agent alone (no gate, no participant; paper §4) on the test maps every
 ``RunConfig.eval_every`` env steps (at the next episode end, because MetaDrive is
 rebuilt to switch maps) and at the end, scores the participant driving alone on the
-same test maps, and writes DIR/metrics.json, DIR/learning_curve.csv and
+same test maps, and writes DIR/metrics.json, DIR/learning_curve.csv, DIR/test_episodes.csv (every
+test episode of every evaluation: its env step, map seed, success, return, cost, route completion, length) and
 DIR/checkpoint.pt, DIR/train_log.csv (attention rate, the dynamics instruments of
 agsa/diagnostics.py and the losses every TRAIN_LOG_EVERY steps), DIR/takeovers.csv and
 DIR/diagnostics.png. The block's schedule (updates per step, weight publishing, logging,
@@ -80,6 +81,10 @@ CURVE_FIELDS = [
     "test_route_completion",
     "test_normalized_return",
 ]
+TEST_EPISODE_FIELDS = ["env_step", "map_seed", "success", "episodic_return", "episodic_cost", "route_completion",
+                       "length", "normalized_return"]
+"""test_episodes.csv: one row per test episode of every evaluation (the final one at the run's last env step);
+an evaluation's maps are the first N test maps in seed order (agsa/evaluation.py evaluate_policy)."""
 
 
 @dataclass
@@ -164,9 +169,11 @@ def run_simulation(
     agents = trainer.make_agents(spec.seed)
     loop = InteractionLoop(env, agents, trainer.buffers, resolved, participant, condition)
     curve: list[dict[str, Any]] = []
+    test_episodes: list[dict[str, Any]] = []  # test_episodes.csv's rows: each evaluation's episodes
     if spec.resume is not None:
         extra = load_checkpoint(spec.resume, trainer, loop)
         curve = list(extra.get("curve", []))
+        test_episodes = list(extra.get("test_episodes", []))  # checkpoints before it have none
         if "metrics" in extra and loop.stats.env_steps == 0:
             # A run's last checkpoint is written where its budget ran out, mid-episode as a rule; the loop
             # resumes only between episodes, so its state is not in it. Continuing would restart the step
@@ -205,6 +212,9 @@ def run_simulation(
         s = loop.stats
         if curve and curve[-1]["env_step"] == s.env_steps:
             curve.pop()
+            test_episodes[:] = [e for e in test_episodes if e["env_step"] != s.env_steps]
+        test_episodes.extend({"env_step": s.env_steps, **e, "success": int(e["success"]),
+                              "normalized_return": normalized(e["episodic_return"])} for e in summary.episode_rows())
         row = {
             "env_step": s.env_steps,
             "wall_seconds": round(time.perf_counter() - t_start, 2),
@@ -242,7 +252,8 @@ def run_simulation(
         hooks.t_train = time.perf_counter()
 
     hooks.on_evaluate = evaluate_due
-    hooks.on_checkpoint = lambda: save_checkpoint(out / "checkpoint.pt", trainer, loop, {"curve": curve})
+    hooks.on_checkpoint = lambda: save_checkpoint(out / "checkpoint.pt", trainer, loop,
+                                                   {"curve": curve, "test_episodes": test_episodes})
     schedule = BlockSchedule(
         env_steps=spec.env_steps,
         updates_per_step=cfg.schedule.updates_per_step,
@@ -307,12 +318,17 @@ def run_simulation(
         "run_config": _jsonable(asdict(run)),
     }
     boundary_loop = loop if loop.at_episode_boundary else None  # the loop resumes only between episodes
-    save_checkpoint(out / "checkpoint.pt", trainer, boundary_loop, {"curve": curve, "metrics": metrics})
+    save_checkpoint(out / "checkpoint.pt", trainer, boundary_loop,
+                    {"curve": curve, "test_episodes": test_episodes, "metrics": metrics})
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     with (out / "learning_curve.csv").open("w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=CURVE_FIELDS)
         w.writeheader()
         w.writerows(curve)
+    with (out / "test_episodes.csv").open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=TEST_EPISODE_FIELDS)
+        w.writeheader()
+        w.writerows(test_episodes)
     log_fh.close()
     diag.write_takeovers(out / "takeovers.csv", append=True)
     try:

@@ -63,6 +63,25 @@ def test_resuming_a_finished_run_does_not_repeat_its_final_row(tmp_path: Path) -
     assert len({r["env_step"] for r in again}) == len(again)
 
 
+def test_every_test_episode_is_on_disk_with_its_map_and_the_curve_is_their_mean(tmp_path: Path) -> None:
+    """test_episodes.csv: each evaluation's episodes on the first N test maps in order, whose means are the curve's
+    row; a finished run rerun from its checkpoint does not repeat them."""
+    out = tmp_path / "run"
+    curve = _run(out, 3 * (LENGTH - 1))
+    episodes = list(csv.DictReader((out / "test_episodes.csv").open()))
+    assert [(int(e["env_step"]), int(e["map_seed"])) for e in episodes] == [
+        (18, 1000), (18, 1001), (27, 1000), (27, 1001), (27, 1000)]  # 2 per evaluation, 3 at the end; 2 test maps
+    for row in curve:
+        mine = [e for e in episodes if e["env_step"] == row["env_step"]]
+        assert len(mine) == int(row["test_episodes"])
+        assert sum(float(e["episodic_return"]) for e in mine) / len(mine) == pytest.approx(
+            float(row["test_episodic_return"]))
+        assert sum(int(e["success"]) for e in mine) / len(mine) == pytest.approx(float(row["test_success_rate"]))
+        assert all(int(e["length"]) > 0 for e in mine)
+    _run(out, 3 * (LENGTH - 1), resume=out / "checkpoint.pt")
+    assert list(csv.DictReader((out / "test_episodes.csv").open())) == episodes
+
+
 def test_participant_alone_scores_are_reused_only_under_the_same_settings(tmp_path: Path) -> None:
     cache = tmp_path / "alone" / "toy__s0.json"
 

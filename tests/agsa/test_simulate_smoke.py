@@ -42,6 +42,10 @@ def test_simulate_writes_metrics_curve_and_checkpoint(tmp_path):
     assert m["config"]["learner"]["hidden"] == [64, 64]
     rows = list(csv.DictReader((out / "learning_curve.csv").open()))
     assert rows and int(rows[-1]["env_step"]) == 300
+    # The final evaluation's one episode, on the protocol's first test map, as the summary counts it.
+    (episode,) = list(csv.DictReader((out / "test_episodes.csv").open()))
+    assert int(episode["env_step"]) == 300 and int(episode["map_seed"]) == m["env_config"]["test_maps"]["start_seed"]
+    assert float(episode["episodic_return"]) == pytest.approx(m["test"]["episodic_return"])
     assert (out / "checkpoint.pt").stat().st_size > 10_000
     assert "results in" in res.stdout
     # The run is recorded in the study database too (OUT/study.sqlite by default).
