@@ -7,7 +7,7 @@
 #   agsa, agsa-selective, pvp (its authors' settings), rlif, failure-prediction, ensemble-dagger, bcva;
 # - pvp and rlif again with the pvp-fakehuman participant (PVP's own simulated human, judgement pvp-reference);
 # - the same in PVP's own environment (study_protocols/metadrive_pvp.toml: its termination rule, 1,500-step
-#   episodes, test traffic 0.06);
+#   episodes, test traffic 0.06), and AGSA there with PVP's simulated human (the peer's setup, where PVP learns);
 # - bc on 30,000 participant-driven steps (the paper's human involvement for BC);
 # - gail at 100,000 env steps, one seed (the paper ran 2M; 100K is what one core gives in about a session).
 # JOBS cells at a time (default 1: one core; the other runs a long MuJoCo run). Tables: each OUTDIR/NAME/table.md,
@@ -25,6 +25,8 @@ run fakehuman "${COMMON[@]}" --conditions pvp,rlif --profiles pvp-fakehuman --se
     --out "$OUT/table4-fakehuman"
 run pvp-env "${COMMON[@]/benchmark.toml/metadrive_pvp.toml}" --conditions pvp,rlif --profiles pvp-fakehuman \
     --seeds 0,1,2 --env-steps 20000 --out "$OUT/pvp-env-fakehuman"
+run agsa-pvp-env "${COMMON[@]/benchmark.toml/metadrive_pvp.toml}" --conditions agsa,agsa-selective \
+    --profiles pvp-fakehuman --seeds 0,1,2 --env-steps 20000 --out "$OUT/agsa-pvp-env-fakehuman"
 run bc "${COMMON[@]}" --conditions bc --profiles expert-medium --seeds 0,1,2 --env-steps 30000 --out "$OUT/table4-bc"
 run gail "${COMMON[@]}" --conditions gail --profiles expert-medium --seeds 0 --env-steps 100000 --eval-every 10000 \
     --out "$OUT/table4-gail"
