@@ -170,6 +170,7 @@ def run_simulation(
     loop = InteractionLoop(env, agents, trainer.buffers, resolved, participant, condition)
     curve: list[dict[str, Any]] = []
     test_episodes: list[dict[str, Any]] = []  # test_episodes.csv's rows: each evaluation's episodes
+    extra: dict[str, Any] = {}
     if spec.resume is not None:
         extra = load_checkpoint(spec.resume, trainer, loop)
         curve = list(extra.get("curve", []))
@@ -183,7 +184,9 @@ def run_simulation(
                 "the interaction loop's state; it cannot be continued or extended (start a new run, or resume "
                 "from a checkpoint written during the run)"
             )
-    prior = {}
+    # The prior data is collected once, by the run's first process (a resumed D_l already holds it); its record
+    # travels in the checkpoints so a resumed run's metrics.json still says what its buffer started with.
+    prior: dict[str, Any] = dict(extra.get("prior_data") or {})
     if cfg.options.prior_expert_episodes and spec.resume is None:
         prior = fill_prior_data(env, participant, trainer.buffers.d_l, cfg.options.prior_expert_episodes)
     if on_event is not None:
@@ -253,7 +256,8 @@ def run_simulation(
 
     hooks.on_evaluate = evaluate_due
     hooks.on_checkpoint = lambda: save_checkpoint(out / "checkpoint.pt", trainer, loop,
-                                                   {"curve": curve, "test_episodes": test_episodes})
+                                                   {"curve": curve, "test_episodes": test_episodes,
+                                                    "prior_data": prior})
     schedule = BlockSchedule(
         env_steps=spec.env_steps,
         updates_per_step=cfg.schedule.updates_per_step,
@@ -319,7 +323,7 @@ def run_simulation(
     }
     boundary_loop = loop if loop.at_episode_boundary else None  # the loop resumes only between episodes
     save_checkpoint(out / "checkpoint.pt", trainer, boundary_loop,
-                    {"curve": curve, "test_episodes": test_episodes, "metrics": metrics})
+                    {"curve": curve, "test_episodes": test_episodes, "prior_data": prior, "metrics": metrics})
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     with (out / "learning_curve.csv").open("w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=CURVE_FIELDS)

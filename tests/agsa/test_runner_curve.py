@@ -82,6 +82,31 @@ def test_every_test_episode_is_on_disk_with_its_map_and_the_curve_is_their_mean(
     assert list(csv.DictReader((out / "test_episodes.csv").open())) == episodes
 
 
+def test_a_resumed_run_still_reports_the_prior_data_its_buffer_started_with(tmp_path: Path, monkeypatch) -> None:
+    """metrics.json's prior_data comes from the run's first process (the buffer in the checkpoint holds the data;
+    the resumed process does not collect it again), not None."""
+    import agsa.runner as runner
+
+    record = {"episodes": 1, "transitions": 0, "mean_return": 1.5}
+    calls = []
+    # The chain world has no reference expert to collect with; the collection itself is tested on Hopper
+    # (tests/agsa/test_reference_protocol.py). Here only what the runner keeps of its record.
+    monkeypatch.setattr(runner, "fill_prior_data", lambda env, p, d_l, episodes: calls.append(episodes) or record)
+
+    def run(out: Path, env_steps: int, resume: Path | None = None) -> dict:
+        env = EvalChainEnv()
+        spec = SimulationSpec(condition="agsa", participant="toy", env_steps=env_steps, seed=0, out_dir=out,
+                              cfg=small_config(options={"prior_expert_episodes": 1}), progress=False, resume=resume,
+                              run=RunConfig(eval_every=0, final_eval_episodes=1, participant_episodes=1))
+        return run_simulation(spec, env=env, participant_factory=lambda seed: ChainParticipant(env, seed=seed))
+
+    first = run(tmp_path / "a", 2 * (LENGTH - 1))  # ends at an episode boundary: its checkpoint can be extended
+    assert first["prior_data"] == record and calls == [1]
+    resumed = run(tmp_path / "b", 3 * (LENGTH - 1), resume=tmp_path / "a" / "checkpoint.pt")
+    assert calls == [1]  # not collected again
+    assert resumed["env_steps"] == 3 * (LENGTH - 1) and resumed["prior_data"] == record
+
+
 def test_participant_alone_scores_are_reused_only_under_the_same_settings(tmp_path: Path) -> None:
     cache = tmp_path / "alone" / "toy__s0.json"
 
