@@ -69,8 +69,8 @@ class EvalSummary:
         return {f.name: getattr(self, f.name) for f in fields(self) if f.name != "per_episode"}
 
     def episode_rows(self) -> list[dict[str, float]]:
-        """One dict per episode (EpisodeStats' fields), for test_episodes.csv."""
-        return [asdict(e) for e in self.per_episode]
+        """One dict per episode (EpisodeStats' fields, success as 0/1), for test_episodes.csv."""
+        return [asdict(e) | {"success": int(e.success)} for e in self.per_episode]
 
 
 def run_episode(env: DrivingEnv, act: Callable[[np.ndarray, int], np.ndarray], map_seed: int) -> EpisodeStats:

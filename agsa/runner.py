@@ -216,8 +216,8 @@ def run_simulation(
         if curve and curve[-1]["env_step"] == s.env_steps:
             curve.pop()
             test_episodes[:] = [e for e in test_episodes if e["env_step"] != s.env_steps]
-        test_episodes.extend({"env_step": s.env_steps, **e, "success": int(e["success"]),
-                              "normalized_return": normalized(e["episodic_return"])} for e in summary.episode_rows())
+        test_episodes.extend({"env_step": s.env_steps, **e, "normalized_return": normalized(e["episodic_return"])}
+                             for e in summary.episode_rows())
         row = {
             "env_step": s.env_steps,
             "wall_seconds": round(time.perf_counter() - t_start, 2),
@@ -254,10 +254,12 @@ def run_simulation(
         hooks.last_eval = f"succ {row['test_success_rate']:.2f} ret {row['test_episodic_return']:.0f}"
         hooks.t_train = time.perf_counter()
 
+    def run_record(**more: Any) -> dict[str, Any]:
+        """What a checkpoint carries besides the networks and buffers: what a resumed run must still report."""
+        return {"curve": curve, "test_episodes": test_episodes, "prior_data": prior, **more}
+
     hooks.on_evaluate = evaluate_due
-    hooks.on_checkpoint = lambda: save_checkpoint(out / "checkpoint.pt", trainer, loop,
-                                                   {"curve": curve, "test_episodes": test_episodes,
-                                                    "prior_data": prior})
+    hooks.on_checkpoint = lambda: save_checkpoint(out / "checkpoint.pt", trainer, loop, run_record())
     schedule = BlockSchedule(
         env_steps=spec.env_steps,
         updates_per_step=cfg.schedule.updates_per_step,
@@ -322,8 +324,7 @@ def run_simulation(
         "run_config": _jsonable(asdict(run)),
     }
     boundary_loop = loop if loop.at_episode_boundary else None  # the loop resumes only between episodes
-    save_checkpoint(out / "checkpoint.pt", trainer, boundary_loop,
-                    {"curve": curve, "test_episodes": test_episodes, "prior_data": prior, "metrics": metrics})
+    save_checkpoint(out / "checkpoint.pt", trainer, boundary_loop, run_record(metrics=metrics))
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     with (out / "learning_curve.csv").open("w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=CURVE_FIELDS)

@@ -56,7 +56,6 @@ PAPER: dict[str, dict[str, dict[str, tuple[float, float]]]] = {
         "high": _row((52.67, 5.77), (28.99, 0.67), (25.05, 4.67), (71.99, 1.48), (12.16, 3.62), (89.66, 0.69)),
     },
 }
-PAPER_HOPPER = PAPER["Hopper"]
 DOMAINS = tuple(PAPER)
 LEVELS = ("low", "medium", "high")
 COLUMNS = ["dagger", "ensemble-dagger", "failure-prediction", "bcva", "rlif", "agsa", "agsa-selective",
