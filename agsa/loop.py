@@ -645,6 +645,11 @@ def _participant_state(participant: Any, interactive: bool) -> Any:
 def _load_participant_state(participant: Any, state: dict[str, Any]) -> None:
     if "state_dict" in state:
         participant.load_state_dict(state["state_dict"])
+    elif hasattr(participant, "load_state_dict"):
+        # A checkpoint from before the driving participant had state_dict() pickled its whole __dict__,
+        # whose judgement's bound methods unpickle onto an empty copy of it: take only the streams.
+        old = pickle.loads(state["pickled"])  # noqa: S301 - our own checkpoint file
+        participant.load_state_dict({"rngs": [old[n].bit_generator.state for n in participant.RNG_NAMES if n in old]})
     else:
         participant.__dict__.update(pickle.loads(state["pickled"]))  # noqa: S301 - our own checkpoint file
 

@@ -87,6 +87,26 @@ class ImperfectParticipant:
         self._queue.clear()
         self._last_act_step = -10
 
+    # -- checkpoints (the loop saves a simulated participant's state between episodes) -----------
+    RNG_NAMES: tuple[str, ...] = ("_act_rng", "_eval_rng", "_pref_rng", "_mon_rng")
+    """The draws' streams, in the order state_dict() lists them (a subclass may add streams at the end)."""
+
+    def state_dict(self) -> dict[str, Any]:
+        """The RNG streams and the reaction-delay queue: what changes as the participant acts. The profile
+        and the judgement are configuration, rebuilt from the run's spec. (Pickling ``__dict__`` instead
+        took the judgement's bound methods along, which unpickle onto an empty copy of the participant.)"""
+        return {"rngs": [getattr(self, n).bit_generator.state for n in self.RNG_NAMES],
+                "queue": [a.tolist() for a in self._queue], "last_act_step": self._last_act_step}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        # A checkpoint from before a stream was added has fewer; the newer ones then start from the seed.
+        for n, s in zip(self.RNG_NAMES, state["rngs"], strict=False):
+            getattr(self, n).bit_generator.state = s
+        self.begin_episode()
+        if "queue" in state:  # older checkpoints were taken between episodes, with nothing queued
+            self._queue.extend(np.asarray(a, np.float64) for a in state["queue"])
+            self._last_act_step = int(state["last_act_step"])
+
     # -- imperfections ------------------------------------------------------------------
     def fatigue(self, env_step: int) -> float:
         return self.profile.fatigue_per_1k_steps * env_step / 1000.0

@@ -206,18 +206,8 @@ class MujocoParticipant(ImperfectParticipant):
             return self.expert.sample_action(ctx.obs, self._act_rng).astype(np.float64)
         return self.expert.action(ctx.obs).astype(np.float64)
 
-    # -- checkpoints (the loop saves a simulated participant's RNGs between episodes) -----------
-    def _rngs(self) -> tuple[np.random.Generator, ...]:
-        return (self._act_rng, self._eval_rng, self._pref_rng, self._mon_rng, self._judge_rng)
-
-    def state_dict(self) -> dict[str, Any]:
-        return {"rngs": [r.bit_generator.state for r in self._rngs()]}
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        # A checkpoint from before the judge's stream has four; the fifth then starts from the seed.
-        for r, s in zip(self._rngs(), state["rngs"], strict=False):
-            r.bit_generator.state = s
-        self.begin_episode()
+    # -- checkpoints: ImperfectParticipant's, with the judge's stream fifth ---------------------
+    RNG_NAMES = (*ImperfectParticipant.RNG_NAMES, "_judge_rng")
 
 
 def _expert_file(name: str) -> Path:

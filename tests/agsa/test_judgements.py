@@ -103,6 +103,43 @@ def test_pvp_fakehuman_acts_by_samples_of_the_experts_gaussian_with_no_delay(env
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("saved_as", ["state_dict", "pickled"])
+def test_a_resumed_fakehuman_judges_with_its_own_gaussian_and_continues_its_streams(env, saved_as):
+    """A checkpoint once pickled the participant's ``__dict__``: the judgement's bound ``expert_gaussian``
+    came back onto an empty copy of the participant, so a resumed pvp-fakehuman run died at its first
+    judgement ('SimulatedParticipant' object has no attribute 'profile'). ``pickled`` is such an old
+    checkpoint: only its streams are taken."""
+    import pickle
+
+    from agsa.loop import _load_participant_state, _participant_state
+
+    p = make_participant("pvp-fakehuman", seed=3)
+    mean, _ = expert_distribution(env.vehicle)
+    ctxs = [DriveContext(env, env.obs, np.clip(mean + d, -1, 1).astype(np.float32), env_step=0)
+            for d in np.linspace(-0.6, 0.6, 40)[:, None] * np.array([1.0, 0.2])]
+    for c in ctxs[:10]:  # move every stream on a little before the checkpoint
+        p.evaluate(c), p.act(c), p.prefer(_seg(1.0), _seg(0.0))
+    state = (_participant_state(p, interactive=False) if saved_as == "state_dict"
+             else {"pickled": pickle.dumps(p.__dict__)})
+    q = make_participant("pvp-fakehuman", seed=3)
+    _load_participant_state(q, state)
+    p.begin_episode()  # checkpoints are taken between episodes
+    assert [q.judgement.density(c) for c in ctxs] == [p.judgement.density(c) for c in ctxs]
+    assert [q.evaluate(c) for c in ctxs] == [p.evaluate(c) for c in ctxs]
+    assert np.array_equal(np.stack([q.act(c) for c in ctxs]), np.stack([p.act(c) for c in ctxs]))
+    fresh = make_participant("pvp-fakehuman", seed=3)  # the streams did move: a fresh one acts otherwise
+    assert not np.array_equal(np.stack([fresh.act(c) for c in ctxs]), np.stack([q.act(c) for c in ctxs]))
+
+
+def _seg(ret: float):
+    from agsa.participants import Segment
+
+    s = Segment()
+    s.append(np.zeros(3), np.zeros(2), ret, 0.0)
+    return s
+
+
+@pytest.mark.slow
 def test_the_reference_std_lets_a_near_expert_learner_drive_and_the_own_std_does_not(env):
     """The point of ``expert_std`` (BENCHMARKS.md, "PVP's fake human"): with the reference expert's std a
     learner at the expert's mean + N(0, 0.1) is rarely taken over; with MetaDrive's expert's own std (steering
