@@ -3,7 +3,7 @@
 #
 #   nohup bash experiments/run_reference.sh ENV STEPS SEED LEVEL "COND1 COND2 ..." OUTDIR > LOG 2>&1 &
 #
-# ENV is hopper or walker2d. Each run is `main.py simulate` with the participant ENV-LEVEL-rlif, checkpointed
+# ENV is hopper, walker2d or halfcheetah. Each run is `main.py simulate` with the participant ENV-LEVEL-rlif, checkpointed
 # every 5,000 env steps (at the next episode end), the learner alone evaluated as the reference does
 # (deterministic, every 10,000 env steps, here on 10 test episodes) and at the end on 50. A finished run
 # (metrics.json) is skipped; an interrupted one resumes from its checkpoint with the same command.
@@ -18,7 +18,7 @@ PARTICIPANT=${PARTICIPANT:-}
 if { [ -n "$SETS" ] || [ -n "$PARTICIPANT" ]; } && [ -z "$TAG" ]; then
   echo "SETS and PARTICIPANT need a TAG (the runs' folder names)" >&2; exit 2
 fi
-ENV=${1:?hopper or walker2d}
+ENV=${1:?hopper, walker2d or halfcheetah}
 STEPS=${2:-100000}
 SEED=${3:-0}
 LEVEL=${4:-medium}

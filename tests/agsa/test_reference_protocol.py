@@ -90,15 +90,27 @@ def test_the_reference_protocol_resolves_to_the_references_settings():
     assert replace(mild, options=replace(mild.options, eval_centred=True, unneeded_cost=0.0)) == gate
 
 
-def test_walker2d_reference_protocol_is_hoppers_but_for_the_environment_and_thresholds():
+@pytest.mark.parametrize(("env", "gym_id", "ensemble_threshold", "bcva"), [
+    ("walker2d", "Walker2d-v5", 0.1, ("termination", 0.99, -0.5)),
+    ("halfcheetah", "HalfCheetah-v5", 0.05, ("last_step", 0.999, 0.0)),
+])
+def test_the_other_reference_protocols_are_hoppers_but_for_the_environment_and_thresholds(
+        env, gym_id, ensemble_threshold, bcva):
     hopper = load_protocol(ROOT / "study_protocols" / "hopper_rlif.toml")
-    walker = load_protocol(ROOT / "study_protocols" / "walker2d_rlif.toml")
-    assert walker.env_config().gym_id == "Walker2d-v5" and hopper.env_config().gym_id == "Hopper-v5"
-    assert {c.name for c in walker.model.conditions} == {c.name for c in hopper.model.conditions}
+    other = load_protocol(ROOT / "study_protocols" / f"{env}_rlif.toml")
+    paper_text = load_protocol(ROOT / "study_protocols" / f"{env}.toml")  # the baselines' thresholds come from it
+    assert other.env_config().gym_id == gym_id and hopper.env_config().gym_id == "Hopper-v5"
+    # HalfCheetah never terminates: the two ablations of how a fall is stored are left out there.
+    falls = {"rlif-terminal", "rlif-fall-penalty"} if env == "halfcheetah" else set()
+    assert {c.name for c in other.model.conditions} == {c.name for c in hopper.model.conditions} - falls
     for name in ("rlif", "agsa", "agsa-prior", "agsa-selective", "agsa-action-gate", "agsa-action-gate-mild",
-                 "rlif-no-prior", "bcva"):
-        assert walker.condition(name).resolved().cfg == hopper.condition(name).resolved().cfg, name
-    assert walker.condition("ensemble-dagger").resolved().cfg.baselines.ensemble_threshold == 0.1
+                 "rlif-extend", "rlif-our-sac", "rlif-no-prior", "dagger", "failure-prediction"):
+        assert other.condition(name).resolved().cfg == hopper.condition(name).resolved().cfg, name
+    b = other.condition("bcva").resolved().cfg.baselines
+    assert (b.bcva_goal, b.bcva_gamma, b.bcva_threshold) == bcva
+    assert b == paper_text.condition("bcva").resolved().cfg.baselines
+    assert other.condition("ensemble-dagger").resolved().cfg.baselines.ensemble_threshold == ensemble_threshold
+    assert paper_text.condition("ensemble-dagger").resolved().cfg.baselines.ensemble_threshold == ensemble_threshold
 
 
 # -- the judge, on the shipped Hopper experts ----------------------------------------------------------------
