@@ -164,29 +164,29 @@ def make_participant(spec: str, seed: int = 0) -> Any:
     """Build a simulated participant from 'expert-medium' or 'sim:expert-medium' (MetaDrive's PPO expert),
     or a MuJoCo expert profile such as 'hopper-medium' (agsa/participants/mujoco_profiles.toml).
 
-    A driving profile's fields can be changed for one run after commas, e.g. 'expert-medium,stuck_speed_ms=3'
-    (values are parsed as the field's type; an unknown field or a bad value raises ConfigError), so a
-    study of one participant setting needs no edited profiles file.
+    A profile's fields and its judgement's settings can be changed for one run after commas, e.g.
+    'expert-medium,stuck_speed_ms=3' or 'hopper-medium-rlif,monitoring_lapse=0.5' (values are parsed as the
+    field's type; an unknown field or a bad value raises ConfigError), so a study of one participant setting
+    needs no edited profiles file.
     """
     from agsa.participants.mujoco import MujocoParticipant, load_mujoco_profiles
 
     name, *changes = spec.removeprefix("sim:").split(",")
     mujoco = load_mujoco_profiles()
     if name in mujoco:
-        if changes:
-            raise ConfigError(f"participant '{spec}': settings after commas apply to driving profiles only")
-        return MujocoParticipant(mujoco[name], seed=seed)
+        return MujocoParticipant(_profile_with(mujoco[name], changes) if changes else mujoco[name], seed=seed)
     profile = load_profile(name)
     if changes:
         profile = _profile_with(profile, changes)
     return SimulatedParticipant(profile, seed=seed)
 
 
-def _profile_with(profile: Profile, changes: list[str]) -> Profile:
-    """``profile`` with FIELD=VALUE changes: a profile field, ``judgement=NAME`` (that judgement with its
-    default settings), or a setting of the profile's judgement (also by its old flat name)."""
-    types = {f.name: f.type for f in fields(Profile)}
-    current = {f.name: getattr(profile, f.name) for f in fields(Profile)}
+def _profile_with(profile: Any, changes: list[str]) -> Any:
+    """``profile`` (a driving ``Profile`` or a ``MujocoProfile``) with FIELD=VALUE changes: a profile field,
+    ``judgement=NAME`` (that judgement with its default settings), or a setting of the profile's judgement
+    (also by its old flat name). The changed profile is checked as a loaded one is (``__post_init__``)."""
+    types = {f.name: f.type for f in fields(profile)}
+    current = {f.name: getattr(profile, f.name) for f in fields(profile)}
     judgement = dict(profile.judgement)
     updates: dict[str, Any] = {}
     for change in changes:
@@ -198,6 +198,9 @@ def _profile_with(profile: Profile, changes: list[str]) -> Profile:
             judgement = {"name": raw}
             continue
         if sep and setting in allowed:
+            if isinstance(judgement.get(setting), str):  # a file name (rlif-reference's judge)
+                judgement[setting] = raw
+                continue
             try:
                 judgement[setting] = float(raw)
             except ValueError as exc:

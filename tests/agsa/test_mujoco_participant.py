@@ -106,6 +106,29 @@ def test_lapses_and_accuracy_knobs_change_the_answers(medium):
     assert all(medium.evaluate(bad) == 1 for _ in range(20))  # the shipped profile: accuracy 1
 
 
+def test_a_mujoco_profile_setting_can_be_changed_for_one_run(medium):
+    """'NAME,FIELD=VALUE' as for the driving profiles: a profile field or a setting of its judgement, checked as a
+    loaded profile is (e.g. RLIF with a participant that misses half the takeovers its judge calls for)."""
+    from agsa.config import ConfigError
+
+    p = make_participant("hopper-medium-rlif,monitoring_lapse=0.5,intervene_prob=0.8", seed=0)
+    shipped = make_participant("hopper-medium-rlif", seed=0)
+    assert (p.profile.monitoring_lapse, shipped.profile.monitoring_lapse) == (0.5, 0.0)
+    assert (p.judgement.intervene_prob, shipped.judgement.intervene_prob) == (0.8, 0.95)
+    assert p.profile.judgement["judge"] == shipped.profile.judgement["judge"] == "hopper-high.pt"
+    assert make_participant("hopper-medium-rlif,judge=hopper-medium.pt").profile.judgement["judge"] == "hopper-medium.pt"
+    # The lapse does what it says: of the takeovers the judge calls for, about half happen.
+    s = expert_states(medium, 1)[0]
+    bad = ctx(s, -medium.expert.action(s))
+    asked = [p.wants_takeover(bad) for _ in range(2000)]
+    assert shipped.judgement.judge(bad).needed
+    assert abs(np.mean(asked) - 0.5 * 0.8) < 0.04
+    for bad_spec in ("hopper-medium-rlif,monitoring_lapse=2", "hopper-medium-rlif,nope=1", "hopper-medium,act=fly",
+                     "hopper-medium-rlif,intervene_prob=often", "hopper-medium-rlif,judge=missing.pt"):
+        with pytest.raises(ConfigError):
+            check_participant(bad_spec)
+
+
 def test_preference_compares_segment_rewards(medium):
     def seg(rewards: list[float]) -> Segment:
         s = Segment()
