@@ -3,6 +3,7 @@ the last wins, every entry point resolves once, and the run records who set what
 
 from __future__ import annotations
 
+import argparse
 import json
 from pathlib import Path
 
@@ -121,6 +122,40 @@ def test_benchmark_protocol_uses_no_old_keys():
     proto = load_protocol(BENCHMARK)
     assert proto.condition("agsa-budget").resolved().cfg.options.takeover_budget == 0.4
     assert AGSAConfig() != proto.condition("agsa-budget").resolved().cfg
+
+
+def test_a_grid_is_resumed_from_another_worktree_with_the_same_protocol_file(tmp_path: Path):
+    """grid.json pins the protocol by its contents: the same file at another path (a new worktree) resumes the
+    grid; another file at either path is refused, naming the protocol. A grid.json from before the digest was kept
+    compares with the file still at its path."""
+    from agsa.errors import UserError
+    from app.core.grid.cells import grid_settings, pin_settings
+
+    text = (Path(__file__).parents[2] / "study_protocols" / "benchmark.toml").read_text()
+    a, b = tmp_path / "wt-a" / "p.toml", tmp_path / "wt-b" / "p.toml"
+    for f in (a, b):
+        f.parent.mkdir()
+        f.write_text(text)
+    out = tmp_path / "grid"
+
+    def settings(protocol: Path) -> dict:
+        return grid_settings(argparse.Namespace(protocol=protocol, env_steps=10, test_episodes=2, eval_every=5,
+                                                eval_episodes=1, set=[], checkpoint_every=5))
+
+    pin_settings(out, settings(a))
+    pin_settings(out, settings(b))  # the same contents elsewhere: the same grid
+    b.write_text(text + "\n# edited\n")
+    with pytest.raises(UserError, match="protocol: .*wt-a.* there, .*wt-b.* now, not the same file contents"):
+        pin_settings(out, settings(b))
+    legacy = {k: v for k, v in json.loads((out / "grid.json").read_text()).items() if k != "protocol_sha256"}
+    (out / "grid.json").write_text(json.dumps(legacy))
+    with pytest.raises(UserError, match="not the same file contents"):
+        pin_settings(out, settings(b))
+    b.write_text(text)
+    pin_settings(out, settings(b))
+    a.unlink()  # the old file gone and no digest kept: nothing to compare with, so refused
+    with pytest.raises(UserError, match="not the same file contents"):
+        pin_settings(out, settings(b))
 
 
 def test_a_grid_made_before_the_grouped_keys_is_read_in_todays_keys(tmp_path: Path):

@@ -11,6 +11,7 @@ one benchmark working in the folder.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import sys
@@ -103,8 +104,10 @@ def _protocol_conditions(protocol: str | Path) -> list[str]:
 
 def grid_settings(args: argparse.Namespace) -> dict[str, Any]:
     """The settings every cell shares (what grid.json pins)."""
+    protocol = Path(args.protocol).resolve()
     return {
-        "protocol": str(Path(args.protocol).resolve()),
+        "protocol": str(protocol),
+        "protocol_sha256": _sha256(protocol),
         "env_steps": int(args.env_steps),
         "test_episodes": args.test_episodes,
         "eval_every": args.eval_every,
@@ -127,6 +130,23 @@ def stored_sets(settings: dict[str, Any]) -> list[str]:
     return [f"{key}={value}" for key, value in flat.items()]
 
 
+def _sha256(path: Path) -> str | None:
+    try:
+        return hashlib.sha256(path.read_bytes()).hexdigest()
+    except OSError:
+        return None
+
+
+def _same_protocol(old: dict[str, Any], new: dict[str, Any]) -> bool:
+    """The same protocol is the same file contents, wherever it lies: a grid is resumed from another worktree
+    (another path) with an identical protocol. A grid.json from before the digest was kept compares with the
+    file at its path, if that is still there."""
+    if old.get("protocol") == new.get("protocol"):
+        return True
+    before = old.get("protocol_sha256") or (_sha256(Path(old["protocol"])) if old.get("protocol") else None)
+    return before is not None and before == new.get("protocol_sha256")
+
+
 def pin_settings(out: Path, settings: dict[str, Any]) -> None:
     """Refuse to mix results of different settings in one folder."""
     path = out / "grid.json"
@@ -134,10 +154,14 @@ def pin_settings(out: Path, settings: dict[str, Any]) -> None:
         old = json.loads(path.read_text())
         old = {**old, "set": stored_sets(old), "set_version": settings.get("set_version")}
         # Empty and absent mean the same (a folder made before a setting existed).
-        diff = {k: (old.get(k), v) for k, v in settings.items() if (old.get(k) or None) != (v or None)}
-        if diff:
-            what = "; ".join(f"{k}: {a!r} there, {b!r} now" for k, (a, b) in diff.items())
-            raise UserError(f"{path} was made with other settings ({what}); use another --out")
+        diff = {k: (old.get(k), v) for k, v in settings.items()
+                if k not in ("protocol", "protocol_sha256") and (old.get(k) or None) != (v or None)}
+        what = [f"{k}: {a!r} there, {b!r} now" for k, (a, b) in diff.items()]
+        if not _same_protocol(old, settings):
+            what.insert(0, f"protocol: {old.get('protocol')!r} there, {settings.get('protocol')!r} now, "
+                           "not the same file contents")
+        if what:
+            raise UserError(f"{path} was made with other settings ({'; '.join(what)}); use another --out")
         return
     out.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(settings, indent=2) + "\n")
