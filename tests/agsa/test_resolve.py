@@ -138,9 +138,10 @@ def test_a_grid_is_resumed_from_another_worktree_with_the_same_protocol_file(tmp
         f.write_text(text)
     out = tmp_path / "grid"
 
-    def settings(protocol: Path) -> dict:
+    def settings(protocol: Path) -> dict:  # as `main.py benchmark` makes them
         return grid_settings(argparse.Namespace(protocol=protocol, env_steps=10, test_episodes=2, eval_every=5,
-                                                eval_episodes=1, set=[], checkpoint_every=5))
+                                                eval_episodes=1, set=[], checkpoint_every=5),
+                             load_protocol(protocol).sha256)
 
     pin_settings(out, settings(a))
     pin_settings(out, settings(b))  # the same contents elsewhere: the same grid

@@ -104,9 +104,9 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--protocol: file not found: {args.protocol}")
     # Validated before anything is written, --dry-run too (issue 25: grid.json came first, and a dry run
     # accepted a malformed protocol); every cell's simulate would refuse it one by one.
-    load_protocol(args.protocol)
+    protocol_sha256 = load_protocol(args.protocol).sha256
     cells = parse_grid(args)
-    settings = grid_settings(args)
+    settings = grid_settings(args, protocol_sha256)
     out: Path = args.out
     todo = unfinished(out, cells)
     print(f"benchmark: {len(cells)} cells, {len(cells) - len(todo)} already finished, {len(todo)} to run")

@@ -102,12 +102,12 @@ def _protocol_conditions(protocol: str | Path) -> list[str]:
         return []
 
 
-def grid_settings(args: argparse.Namespace) -> dict[str, Any]:
-    """The settings every cell shares (what grid.json pins)."""
-    protocol = Path(args.protocol).resolve()
+def grid_settings(args: argparse.Namespace, protocol_sha256: str | None = None) -> dict[str, Any]:
+    """The settings every cell shares (what grid.json pins); ``protocol_sha256`` is the loaded protocol's
+    (app/core/protocol.py ``Protocol.sha256``), which identifies it wherever the file lies."""
     return {
-        "protocol": str(protocol),
-        "protocol_sha256": _sha256(protocol),
+        "protocol": str(Path(args.protocol).resolve()),
+        "protocol_sha256": protocol_sha256,
         "env_steps": int(args.env_steps),
         "test_episodes": args.test_episodes,
         "eval_every": args.eval_every,
@@ -130,20 +130,18 @@ def stored_sets(settings: dict[str, Any]) -> list[str]:
     return [f"{key}={value}" for key, value in flat.items()]
 
 
-def _sha256(path: Path) -> str | None:
-    try:
-        return hashlib.sha256(path.read_bytes()).hexdigest()
-    except OSError:
-        return None
-
-
 def _same_protocol(old: dict[str, Any], new: dict[str, Any]) -> bool:
     """The same protocol is the same file contents, wherever it lies: a grid is resumed from another worktree
     (another path) with an identical protocol. A grid.json from before the digest was kept compares with the
-    file at its path, if that is still there."""
+    file still at its path (hashed as ``Protocol.sha256`` hashes a protocol's bytes)."""
     if old.get("protocol") == new.get("protocol"):
         return True
-    before = old.get("protocol_sha256") or (_sha256(Path(old["protocol"])) if old.get("protocol") else None)
+    before = old.get("protocol_sha256")
+    if before is None and old.get("protocol"):
+        try:
+            before = hashlib.sha256(Path(old["protocol"]).read_bytes()).hexdigest()
+        except OSError:
+            return False
     return before is not None and before == new.get("protocol_sha256")
 
 
