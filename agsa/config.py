@@ -353,6 +353,12 @@ class OptionsConfig:
     mean action there. Why: the participant judges the learner's action ("was this takeover needed" compares it
     with the expert's), and a gate that sees only s can learn only how often the learner is bad there (in
     RLIF's reference protocol its takeovers had precision 0.51 against a base rate of 0.41, BENCHMARKS.md)."""
+    gate_oracle: bool = False
+    """Not in the paper, a diagnostic: the participant's own takeover decision (``wants_takeover``: on the
+    MuJoCo reference participant its judge and its 95/5 coin, RLIF's rule) replaces Eq. 1 at every decision;
+    Q_g still trains on D_g and its tendency is still logged, and everything after the decision (D_l's
+    writes, the questions, D_g, r_psi) is AGSA's. Why: it separates *which* actions a trained gate takes over
+    from the rest of AGSA's path (BENCHMARKS.md, "Is the gate's recall what stops AGSA's learner?")."""
     # -- the gate's takeover budget
     takeover_budget: float = 0.0
     """Not in the paper: besides Eq. 1, Q_g(s,1) - Q_g(s,0) must be in the top ``takeover_budget`` fraction of

@@ -351,6 +351,9 @@ class InteractionLoop:
                 label = float(self.participant.wants_takeover(ctx))
                 self.buffers.d_t.append(obs=s_t, actions=a_pi, labels=label)
             decision = self.agents.gate.decide(s_t, a_pi, self.stats.env_steps)
+            if self.cfg.options.gate_oracle:  # diagnostic option: the participant decides, the gate is logged
+                wants = not self._cooling_down() and bool(self.participant.wants_takeover(ctx))
+                decision = GateDecision(wants, decision.tendency, decision.q0, decision.q1)
         self.last_decision = decision
         # Line 4: Q_g(s_t,1) > Q_g(s_t,0) and not previous_intervene
         if decision.intervene and not self._cooling_down():

@@ -54,6 +54,28 @@ def test_extend_with_no_minimum_hands_back_as_soon_as_the_participant_stops_want
     assert controllers(env, {"mode": "extend", "min_steps": 1}) == "aaaa" + "h" + "a" + "h" + "aa"
 
 
+def test_the_oracle_gate_takes_over_where_the_participant_would_and_keeps_agsas_writes():
+    env = ChainEnv(length=14, danger=tuple(range(4, 11)), seed=0)  # the participant wants control on 4..10
+    never = ScriptedGate(set())  # Eq. 1 alone would never ask
+    cfg = with_overrides(small_config(), {"options": {"gate_oracle": True}})
+    trainer, loop, _ = build(env, cfg, policy=FixedPolicy(0.5), gate=never)
+    events: list = []
+    while loop.stats.episodes_done < 1:
+        events += loop.advance()
+    ctl = "".join("h" if e.controller == "human" else "a" for e in events if isinstance(e, StepRecord))
+    # RLIF's decisions on AGSA's path: T = 4 steps by the participant, one agent step, the rule again.
+    assert ctl == "aaaa" + "hhhh" + "a" + "hhhh"
+    assert never.asked  # the gate still decides (and is logged); its decision is not used
+    d_l = trainer.buffers.d_l.all()
+    # The literal AGSA's line 5: the learner's step before each of the two takeovers gets -1 and ends there.
+    assert d_l.rewards.tolist().count(-1) == 2 and d_l.dones[d_l.rewards == -1].tolist() == [1, 1]
+    # Off (the paper): the same gate never takes over.
+    trainer, loop, _ = build(env, small_config(), policy=FixedPolicy(0.5), gate=ScriptedGate(set()))
+    while loop.stats.episodes_done < 1:
+        loop.advance()
+    assert loop.stats.takeovers == 0
+
+
 def fall_buffer(handling: str):
     env = ChainEnv(length=10, danger=(3,), seed=0)  # the learner's action -0.5 terminates at cell 3 (a fall)
     cfg = with_overrides(small_config(), {"options": {"fall_handling": handling}})
@@ -88,6 +110,11 @@ def test_the_reference_protocol_resolves_to_the_references_settings():
     assert gate.options.gate_sees_action and gate.options.eval_centred
     assert (mild.options.eval_centred, mild.options.unneeded_cost) == (False, 0.25)
     assert replace(mild, options=replace(mild.options, eval_centred=True, unneeded_cost=0.0)) == gate
+    # The oracle-gate diagnostics are agsa-prior and agsa-selective but for whose decisions take over.
+    for base, oracle in (("agsa-prior", "agsa-prior-oracle-gate"), ("agsa-selective", "agsa-selective-oracle-gate")):
+        b, o = (proto.condition(n).resolved().cfg for n in (base, oracle))
+        assert o.options.gate_oracle and not b.options.gate_oracle
+        assert replace(o, options=replace(o.options, gate_oracle=False)) == b
 
 
 @pytest.mark.parametrize(("env", "gym_id", "ensemble_threshold", "bcva"), [
@@ -104,7 +131,7 @@ def test_the_other_reference_protocols_are_hoppers_but_for_the_environment_and_t
     falls = {"rlif-terminal", "rlif-fall-penalty"} if env == "halfcheetah" else set()
     assert {c.name for c in other.model.conditions} == {c.name for c in hopper.model.conditions} - falls
     for name in ("rlif", "agsa", "agsa-prior", "agsa-selective", "agsa-action-gate", "agsa-action-gate-mild",
-                 "rlif-extend", "rlif-our-sac", "rlif-no-prior", "dagger", "failure-prediction"):
+                 "agsa-prior-oracle-gate", "agsa-selective-oracle-gate", "rlif-extend", "rlif-our-sac", "rlif-no-prior", "dagger", "failure-prediction"):
         assert other.condition(name).resolved().cfg == hopper.condition(name).resolved().cfg, name
     b = other.condition("bcva").resolved().cfg.baselines
     assert (b.bcva_goal, b.bcva_gamma, b.bcva_threshold) == bcva
