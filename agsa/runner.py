@@ -121,6 +121,10 @@ class SimulationSpec:
 
 @dataclass
 class _Clock:
+    """Seconds spent training and evaluating, summed over the run's processes: a checkpoint carries the sums of
+    the work it kept, so a resumed run's throughput counts every env step it reports (before, only the last
+    process's seconds were counted, against all the run's steps)."""
+
     train: float = 0.0
     evaluation: float = 0.0
 
@@ -192,7 +196,9 @@ def run_simulation(
     if on_event is not None:
         loop.sig_event.connect(on_event)
 
-    clock = _Clock()
+    carried = extra.get("clock")
+    clock = _Clock(**carried) if carried else _Clock()
+    timed_from = 0 if carried or spec.resume is None else loop.stats.env_steps  # a checkpoint without the sums
 
     def evaluate(episodes: int) -> EvalSummary:
         t0 = time.perf_counter()
@@ -256,7 +262,9 @@ def run_simulation(
 
     def run_record(**more: Any) -> dict[str, Any]:
         """What a checkpoint carries besides the networks and buffers: what a resumed run must still report."""
-        return {"curve": curve, "test_episodes": test_episodes, "prior_data": prior, **more}
+        training = clock.train + (time.perf_counter() - hooks.t_train)  # called while the blocks run
+        return {"curve": curve, "test_episodes": test_episodes, "prior_data": prior,
+                "clock": {"train": training, "evaluation": clock.evaluation}, **more}
 
     hooks.on_evaluate = evaluate_due
     hooks.on_checkpoint = lambda: save_checkpoint(out / "checkpoint.pt", trainer, loop, run_record())
@@ -314,7 +322,8 @@ def run_simulation(
         "throughput": {
             "train_wall_seconds": round(clock.train, 2),
             "eval_wall_seconds": round(clock.evaluation, 2),
-            "env_steps_per_second": s.env_steps / max(1e-9, clock.train),
+            "env_steps_per_second": (s.env_steps - timed_from) / max(1e-9, clock.train),
+            "timed_from_env_step": timed_from,
             "updates_per_env_step": cfg.schedule.updates_per_step,
         },
         "prior_data": prior or None,
@@ -324,7 +333,7 @@ def run_simulation(
         "run_config": _jsonable(asdict(run)),
     }
     boundary_loop = loop if loop.at_episode_boundary else None  # the loop resumes only between episodes
-    save_checkpoint(out / "checkpoint.pt", trainer, boundary_loop, run_record(metrics=metrics))
+    save_checkpoint(out / "checkpoint.pt", trainer, boundary_loop, run_record(metrics=metrics, clock=asdict(clock)))
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     with (out / "learning_curve.csv").open("w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=CURVE_FIELDS)
