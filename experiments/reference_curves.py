@@ -18,6 +18,7 @@ import argparse
 import csv
 import json
 import shutil
+import sys
 from pathlib import Path
 
 import matplotlib
@@ -64,6 +65,9 @@ def curve(run: Path) -> tuple[list[dict], bool, dict]:
     if (run / "learning_curve.csv").exists() and (run / "metrics.json").exists():
         with (run / "learning_curve.csv").open() as fh:
             return list(csv.DictReader(fh)), True, ident
+    if not (run / "checkpoint.pt").exists():
+        print(f"{run}: no checkpoint yet, so no evaluation to show", file=sys.stderr)
+        return [], False, ident
     payload = torch.load(run / "checkpoint.pt", map_location="cpu", weights_only=False)
     return list(payload.get("extra", {}).get("curve", [])), False, ident
 
