@@ -105,11 +105,18 @@ def test_a_resumed_run_still_reports_the_prior_data_its_buffer_started_with(tmp_
     resumed = run(tmp_path / "b", 3 * (LENGTH - 1), resume=tmp_path / "a" / "checkpoint.pt")
     assert calls == [1]  # not collected again
     assert resumed["env_steps"] == 3 * (LENGTH - 1) and resumed["prior_data"] == record
-    # The throughput counts both processes' seconds against all the run's steps.
-    t1, t2 = first["throughput"], resumed["throughput"]
-    assert t2["timed_from_env_step"] == 0 and t2["train_wall_seconds"] > t1["train_wall_seconds"]
-    secs = t2["train_wall_seconds"]  # rounded to 0.01 s
-    assert 3 * (LENGTH - 1) / (secs + 0.005) <= t2["env_steps_per_second"] <= 3 * (LENGTH - 1) / (secs - 0.005)
+    # The throughput counts both processes' seconds against all the run's steps: the checkpoints carry the
+    # training clock (unrounded there; metrics.json rounds it to 0.01 s).
+    import torch
+
+    def clock(run: str) -> float:
+        return torch.load(tmp_path / run / "checkpoint.pt", weights_only=False)["extra"]["clock"]["train"]
+
+    assert clock("b") > clock("a") > 0
+    t2 = resumed["throughput"]
+    assert t2["timed_from_env_step"] == 0 and t2["train_wall_seconds"] == round(clock("b"), 2)
+    sps, secs = t2["env_steps_per_second"], t2["train_wall_seconds"]
+    assert abs(sps * secs - 3 * (LENGTH - 1)) <= sps * 0.005
 
 
 def test_participant_alone_scores_are_reused_only_under_the_same_settings(tmp_path: Path) -> None:
