@@ -254,20 +254,28 @@ def run_simulation(
                       _progress(spec, loop.stats.env_steps), t_start)
     hooks.progress_file, hooks.env_steps_total = spec.progress_file, spec.env_steps
 
+    def training_so_far() -> None:
+        """The seconds trained since the last call into clock.train (before an evaluation, a checkpoint, the end)."""
+        now = time.perf_counter()
+        clock.train += now - hooks.t_train
+        hooks.t_train = now
+
     def evaluate_due() -> None:
-        clock.train += time.perf_counter() - hooks.t_train
+        training_so_far()
         row = curve_row(evaluate(run.eval_episodes))
         hooks.last_eval = f"succ {row['test_success_rate']:.2f} ret {row['test_episodic_return']:.0f}"
         hooks.t_train = time.perf_counter()
 
     def run_record(**more: Any) -> dict[str, Any]:
         """What a checkpoint carries besides the networks and buffers: what a resumed run must still report."""
-        training = clock.train + (time.perf_counter() - hooks.t_train)  # called while the blocks run
-        return {"curve": curve, "test_episodes": test_episodes, "prior_data": prior,
-                "clock": {"train": training, "evaluation": clock.evaluation}, **more}
+        return {"curve": curve, "test_episodes": test_episodes, "prior_data": prior, "clock": asdict(clock), **more}
+
+    def checkpoint_due() -> None:
+        training_so_far()
+        save_checkpoint(out / "checkpoint.pt", trainer, loop, run_record())
 
     hooks.on_evaluate = evaluate_due
-    hooks.on_checkpoint = lambda: save_checkpoint(out / "checkpoint.pt", trainer, loop, run_record())
+    hooks.on_checkpoint = checkpoint_due
     schedule = BlockSchedule(
         env_steps=spec.env_steps,
         updates_per_step=cfg.schedule.updates_per_step,
@@ -279,7 +287,7 @@ def run_simulation(
     )
     hooks.t_train = time.perf_counter()
     BlockRunner.inline(loop, trainer, schedule, hooks).run()
-    clock.train += time.perf_counter() - hooks.t_train
+    training_so_far()
     if hooks.bar is not None:
         hooks.bar.close()
     diag = hooks.diag
@@ -333,7 +341,7 @@ def run_simulation(
         "run_config": _jsonable(asdict(run)),
     }
     boundary_loop = loop if loop.at_episode_boundary else None  # the loop resumes only between episodes
-    save_checkpoint(out / "checkpoint.pt", trainer, boundary_loop, run_record(metrics=metrics, clock=asdict(clock)))
+    save_checkpoint(out / "checkpoint.pt", trainer, boundary_loop, run_record(metrics=metrics))
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     with (out / "learning_curve.csv").open("w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=CURVE_FIELDS)
