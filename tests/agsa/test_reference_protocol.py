@@ -111,7 +111,8 @@ def test_the_reference_protocol_resolves_to_the_references_settings():
     assert (mild.options.eval_centred, mild.options.unneeded_cost) == (False, 0.25)
     assert replace(mild, options=replace(mild.options, eval_centred=True, unneeded_cost=0.0)) == gate
     # The oracle-gate diagnostics are agsa-prior and agsa-selective but for whose decisions take over.
-    for base, oracle in (("agsa-prior", "agsa-prior-oracle-gate"), ("agsa-selective", "agsa-selective-oracle-gate")):
+    for base, oracle in (("agsa-prior", "agsa-prior-oracle-gate"), ("agsa-selective", "agsa-selective-oracle-gate"),
+                         ("agsa-action-gate", "agsa-action-gate-oracle-gate")):
         b, o = (proto.condition(n).resolved().cfg for n in (base, oracle))
         assert o.options.gate_oracle and not b.options.gate_oracle
         assert replace(o, options=replace(o.options, gate_oracle=False)) == b
@@ -131,7 +132,7 @@ def test_the_other_reference_protocols_are_hoppers_but_for_the_environment_and_t
     falls = {"rlif-terminal", "rlif-fall-penalty"} if env == "halfcheetah" else set()
     assert {c.name for c in other.model.conditions} == {c.name for c in hopper.model.conditions} - falls
     for name in ("rlif", "agsa", "agsa-prior", "agsa-selective", "agsa-action-gate", "agsa-action-gate-mild",
-                 "agsa-prior-oracle-gate", "agsa-selective-oracle-gate", "rlif-extend", "rlif-our-sac", "rlif-no-prior", "dagger", "failure-prediction"):
+                 "agsa-prior-oracle-gate", "agsa-selective-oracle-gate", "agsa-action-gate-oracle-gate", "rlif-extend", "rlif-our-sac", "rlif-no-prior", "dagger", "failure-prediction"):
         assert other.condition(name).resolved().cfg == hopper.condition(name).resolved().cfg, name
     b = other.condition("bcva").resolved().cfg.baselines
     assert (b.bcva_goal, b.bcva_gamma, b.bcva_threshold) == bcva
