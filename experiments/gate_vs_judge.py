@@ -16,6 +16,10 @@ precision P(needed | ask), its recall P(ask | needed), and a gate that asks at r
 95/5 coin). And the learner's critic at the same states: its mean Q(s, a_learner), its mean Q(s, a_participant)
 (a sample of the participant's policy) and the share of states where it prefers the participant's action, i.e.
 whether what the learner was taught ranks the expert's action above its own, as the judge does.
+
+``--learner-from OTHER_RUN`` puts another run's learner (and its critic) in the seat: the gate of RUN then
+judges proposals it was not trained against. A gate whose recall is much lower on its own learner's actions than
+on a foreign learner's of similar quality has been learned around: its learner found the actions it misses.
 """
 
 from __future__ import annotations
@@ -44,25 +48,20 @@ def main() -> int:
     ap.add_argument("--decisions", type=int, default=3000)
     ap.add_argument("--seed", type=int, default=12345, help="reset seeds and the participant's stream")
     ap.add_argument("--csv", type=Path, default=None, help="append one summary row here")
+    ap.add_argument("--learner-from", type=Path, default=None,
+                    help="another run folder whose learner proposes the actions (RUN's gate still decides)")
     args = ap.parse_args()
     torch.set_num_threads(1)
-    run = json.loads((args.run / "run.json").read_text())
     protocol = load_protocol(args.protocol)
-    # A protocol's own condition (e.g. agsa-prior) names its registry method; run.json holds the protocol's name.
-    names = {c.name for c in protocol.model.conditions}
-    method = protocol.condition(run["condition"]).method_name if run["condition"] in names else run["condition"]
-    resolved = resolve_config(method, ("run.json", run["settings"]))
     env = make_env(protocol.env_config(), split="train", seed=args.seed)
-    trainer = Trainer(env.obs_dim, env.act_dim, resolved, get_condition(method), run["seed"])
-    load_checkpoint(args.run / "checkpoint.pt", trainer)
-    agents = trainer.make_agents(args.seed)
-    weights = trainer.publish()
-    agents.policy.load_weights(weights.policy)
-    if agents.gate is not None:
-        agents.gate.load_weights(weights.gate)
+    run, trainer, agents, resolved = _restore(args.run, protocol, env, args.seed)
     participant = make_participant(run["participant"], seed=args.seed)
     T = resolved.cfg.algorithm.takeover_steps
-    critic = getattr(trainer.learner, "rl", trainer.learner).qf
+    learner_trainer = trainer
+    if args.learner_from is not None:
+        _, learner_trainer, learner_agents, _ = _restore(args.learner_from, protocol, env, args.seed)
+        agents.policy = learner_agents.policy
+    critic = getattr(learner_trainer.learner, "rl", learner_trainer.learner).qf
     human_gated = agents.gate is None
     asks, needed, q_l, q_h = [], [], [], []
     obs, step = env.reset(), 0
@@ -91,7 +90,9 @@ def main() -> int:
                 break
     ask, need = np.array(asks), np.array(needed)
     row = {
-        "run": args.run.name, "checkpoint_step": int(trainer.updates), "decisions": len(ask),
+        "run": args.run.name, "checkpoint_step": int(trainer.updates),
+        "learner_from": (args.learner_from or args.run).name, "learner_step": int(learner_trainer.updates),
+        "decisions": len(ask),
         "judge_base_rate": need.mean(), "gate_ask_rate": ask.mean(),
         "precision": need[ask].mean() if ask.any() else float("nan"),
         "recall": ask[need].mean() if need.any() else float("nan"),
@@ -109,6 +110,23 @@ def main() -> int:
             w.writerow({k: round(v, 4) if isinstance(v, float) else v for k, v in row.items()})
     env.close()
     return 0
+
+
+def _restore(folder: Path, protocol, env, seed: int):
+    """A run's trainer from its checkpoint and the agents it publishes (policy, and gate if it has one)."""
+    run = json.loads((folder / "run.json").read_text())
+    # A protocol's own condition (e.g. agsa-prior) names its registry method; run.json holds the protocol's name.
+    names = {c.name for c in protocol.model.conditions}
+    method = protocol.condition(run["condition"]).method_name if run["condition"] in names else run["condition"]
+    resolved = resolve_config(method, ("run.json", run["settings"]))
+    trainer = Trainer(env.obs_dim, env.act_dim, resolved, get_condition(method), run["seed"])
+    load_checkpoint(folder / "checkpoint.pt", trainer)
+    agents = trainer.make_agents(seed)
+    weights = trainer.publish()
+    agents.policy.load_weights(weights.policy)
+    if agents.gate is not None:
+        agents.gate.load_weights(weights.gate)
+    return run, trainer, agents, resolved
 
 
 if __name__ == "__main__":
