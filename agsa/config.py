@@ -359,6 +359,17 @@ class OptionsConfig:
     Q_g still trains on D_g and its tendency is still logged, and everything after the decision (D_l's
     writes, the questions, D_g, r_psi) is AGSA's. Why: it separates *which* actions a trained gate takes over
     from the rest of AGSA's path (BENCHMARKS.md, "Is the gate's recall what stops AGSA's learner?")."""
+    gate_temperature: float = 0.0
+    """Not in the paper (its pi_g is deterministic, Eq. 1): with tau > 0 the gate takes over with probability
+    sigmoid((Q_g(s,1) - Q_g(s,0) - threshold) / tau) instead of iff the difference is positive; 0 = Eq. 1.
+    Such takeovers are the gate's decisions (the learner gets its -1 as after any), not exploration. Why:
+    RLIF's learner is told "needed" with a probability that rises with the judge's own chance of calling its
+    action needed (the 95/5 coin on a judge whose reference action is a sample), so the −1 it expects falls
+    smoothly as its action improves; a deterministic gate thresholds that chance (a centred gate asks iff it
+    is above 1/2), and an action a little better or worse below the threshold changes nothing the learner is
+    told (BENCHMARKS.md, "A gate that asks with the judge's odds"). With the centred r_g the one-step
+    difference is about 2p - 1 for a takeover judged needed with chance p; tau = 1/ln 19 = 0.34 makes a gate
+    sure either way ask with 0.95 and 0.05, RLIF's coin."""
     # -- the gate's takeover budget
     takeover_budget: float = 0.0
     """Not in the paper: besides Eq. 1, Q_g(s,1) - Q_g(s,0) must be in the top ``takeover_budget`` fraction of
@@ -654,6 +665,7 @@ RANGES: dict[str, tuple[float | None, float | None, bool]] = {
     "bootstrap_prior_scale": (0.0, None, False),
     "bootstrap_mask_p": (0.0, 1.0, True),
     "bootstrap_switch_every": (1, None, False),
+    "gate_temperature": (0.0, None, False),
     "takeover_budget": (0.0, 1.0, False),
     "budget_window": (1, None, False),
     "stagnation_window_steps": (1, None, False),

@@ -178,6 +178,11 @@ class ValueGate:
         u, coin = self.rng.random(), self.rng.random()
         if u < eps:
             return GateDecision(bool(coin < 0.5), tendency, q0, q1, explored=True)
+        tau = self.options.gate_temperature
+        if tau > 0.0:  # option: take over with the gate's odds instead of by their sign (drawn only when on)
+            z = (q1 - q0 - threshold) / tau
+            p_ask = 1.0 / (1.0 + math.exp(-z)) if z > -700 else 0.0
+            return GateDecision(bool(self.rng.random() < p_ask), tendency, q0, q1)
         return GateDecision(q1 - q0 > threshold, tendency, q0, q1)  # Eq. 1 (strict) when threshold = 0
 
     def load_weights(self, weights: dict[str, Any]) -> None:

@@ -135,6 +135,25 @@ def test_takeover_budget_option_keeps_only_the_top_advantages():
     assert all(paper.decide(rng.normal(size=OBS).astype(np.float32), np.zeros(ACT), 0).intervene for _ in range(50))
 
 
+def test_gate_temperature_takes_over_with_the_gates_odds_and_zero_is_eq_1():
+    """Option gate_temperature: P(takeover) = sigmoid((Q_g(s,1) - Q_g(s,0)) / tau); tau = 0 is Eq. 1 exactly."""
+    rng = np.random.default_rng(1)
+    states = [rng.normal(size=OBS).astype(np.float32) for _ in range(4000)]
+    for diff, tau in ((0.5, 0.34), (-0.5, 0.34), (-1.0, 1 / math.log(19))):  # the last: RLIF's 5 % for a gate sure it is unneeded
+        gate = ValueGate(OBS, GateConfig(hidden=(8,)), OptionsConfig(gate_temperature=tau), np.random.default_rng(0))
+        with torch.no_grad():  # a constant advantage: the last layer ignores the state
+            gate.q.net[-1].weight.zero_()
+            gate.q.net[-1].bias.copy_(torch.tensor([0.0, diff]))
+        took = np.array([gate.decide(o, np.zeros(ACT), t).intervene for t, o in enumerate(states)])
+        p = 1.0 / (1.0 + math.exp(-diff / tau))
+        se = math.sqrt(p * (1 - p) / len(states))
+        assert abs(took.mean() - p) < 4 * se, (diff, tau, took.mean(), p)
+        # The same gate at tau = 0 decides by the sign alone, every time.
+        paper = ValueGate(OBS, GateConfig(hidden=(8,)), OptionsConfig(), np.random.default_rng(0))
+        paper.q.load_state_dict(gate.q.state_dict())
+        assert {paper.decide(o, np.zeros(ACT), 0).intervene for o in states[:200]} == {diff > 0}
+
+
 def test_unneeded_cost_and_missed_takeover_penalty_enter_r_g():
     """Options: an unneeded takeover costs -c; a learner failure on a step the gate left to it costs -p."""
     rng = np.random.default_rng(0)

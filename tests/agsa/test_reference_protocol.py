@@ -4,6 +4,8 @@ tests run the shipped Hopper experts."""
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import replace
 from pathlib import Path
 
@@ -110,6 +112,10 @@ def test_the_reference_protocol_resolves_to_the_references_settings():
     assert gate.options.gate_sees_action and gate.options.eval_centred
     assert (mild.options.eval_centred, mild.options.unneeded_cost) == (False, 0.25)
     assert replace(mild, options=replace(mild.options, eval_centred=True, unneeded_cost=0.0)) == gate
+    # agsa-soft-gate is agsa-action-gate but for taking over with the gate's odds, tau = 1/ln 19 (RLIF's 95/5).
+    soft = proto.condition("agsa-soft-gate").resolved().cfg
+    assert soft.options.gate_temperature == pytest.approx(1 / math.log(19), abs=1e-4)
+    assert replace(soft, options=replace(soft.options, gate_temperature=0.0)) == gate
     # The oracle-gate diagnostics are agsa-prior and agsa-selective but for whose decisions take over.
     for base, oracle in (("agsa-prior", "agsa-prior-oracle-gate"), ("agsa-selective", "agsa-selective-oracle-gate"),
                          ("agsa-action-gate", "agsa-action-gate-oracle-gate")):
@@ -131,7 +137,7 @@ def test_the_other_reference_protocols_are_hoppers_but_for_the_environment_and_t
     # HalfCheetah never terminates: the two ablations of how a fall is stored are left out there.
     falls = {"rlif-terminal", "rlif-fall-penalty"} if env == "halfcheetah" else set()
     assert {c.name for c in other.model.conditions} == {c.name for c in hopper.model.conditions} - falls
-    for name in ("rlif", "agsa", "agsa-prior", "agsa-selective", "agsa-action-gate", "agsa-action-gate-mild",
+    for name in ("rlif", "agsa", "agsa-prior", "agsa-selective", "agsa-action-gate", "agsa-action-gate-mild", "agsa-soft-gate",
                  "agsa-prior-oracle-gate", "agsa-selective-oracle-gate", "agsa-action-gate-oracle-gate", "rlif-extend", "rlif-our-sac", "rlif-no-prior", "dagger", "failure-prediction"):
         assert other.condition(name).resolved().cfg == hopper.condition(name).resolved().cfg, name
     b = other.condition("bcva").resolved().cfg.baselines
