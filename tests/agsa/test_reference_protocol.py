@@ -5,7 +5,6 @@ tests run the shipped Hopper experts."""
 from __future__ import annotations
 
 import math
-
 from dataclasses import replace
 from pathlib import Path
 
