@@ -20,6 +20,12 @@ whether what the learner was taught ranks the expert's action above its own, as 
 ``--learner-from OTHER_RUN`` puts another run's learner (and its critic) in the seat: the gate of RUN then
 judges proposals it was not trained against. A gate whose recall is much lower on its own learner's actions than
 on a foreign learner's of similar quality has been learned around: its learner found the actions it misses.
+
+``--judge-samples K`` (rlif-reference judges only) also estimates, at every decision, the judge's chance p of
+calling the proposed action needed: the share of K fresh reference actions a_ref ~ pi_J(.|s) with
+Q_J(s, a_l) < 0.99 Q_J(s, a_ref) (its own stream, so the figures above are unchanged). Printed by bins of p:
+how often the gate asked, beside the chance RLIF's participant takes over, 0.05 + 0.90 p (the 95/5 coin on
+the judge's verdict) — whether the gate asks with the judge's odds or thresholds them.
 """
 
 from __future__ import annotations
@@ -48,6 +54,8 @@ def main() -> int:
     ap.add_argument("--decisions", type=int, default=3000)
     ap.add_argument("--seed", type=int, default=12345, help="reset seeds and the participant's stream")
     ap.add_argument("--csv", type=Path, default=None, help="append one summary row here")
+    ap.add_argument("--judge-samples", type=int, default=0,
+                    help="reference actions per decision to estimate the judge's chance of 'needed' (0: off)")
     ap.add_argument("--learner-from", type=Path, default=None,
                     help="another run folder whose learner proposes the actions (RUN's gate still decides)")
     args = ap.parse_args()
@@ -63,7 +71,8 @@ def main() -> int:
         agents.policy = learner_agents.policy
     critic = getattr(learner_trainer.learner, "rl", learner_trainer.learner).qf
     human_gated = agents.gate is None
-    asks, needed, q_l, q_h = [], [], [], []
+    asks, needed, q_l, q_h, chance = [], [], [], [], []
+    p_rng = np.random.default_rng([args.seed, 7])
     obs, step = env.reset(), 0
     while len(asks) < args.decisions:
         a = agents.policy.act(obs, explore=True)
@@ -74,6 +83,8 @@ def main() -> int:
             intervene = bool(agents.gate.decide(obs, a, env_step=10**9).intervene)
         asks.append(intervene)
         needed.append(bool(participant.judgement.judge(ctx).needed))
+        if args.judge_samples > 0:
+            chance.append(judge_chance(participant.judgement, obs, a, args.judge_samples, p_rng))
         a_h = np.asarray(participant.act(ctx), np.float32)
         with torch.no_grad():
             x = torch.as_tensor(np.stack([obs, obs]), dtype=torch.float32)
@@ -101,6 +112,8 @@ def main() -> int:
         "critic_prefers_participant": float(np.mean(np.array(q_h) > np.array(q_l))),
     }
     print("  ".join(f"{k} {v:.3f}" if isinstance(v, float) else f"{k} {v}" for k, v in row.items()))
+    if chance:
+        print_chance_bins(np.array(chance), ask)
     if args.csv is not None:
         new = not args.csv.exists()
         with args.csv.open("a", newline="") as fh:
@@ -110,6 +123,42 @@ def main() -> int:
             w.writerow({k: round(v, 4) if isinstance(v, float) else v for k, v in row.items()})
     env.close()
     return 0
+
+
+CHANCE_BINS = (0.0, 0.1, 0.3, 0.5, 0.7, 0.9, 1.0001)
+"""Bins of the judge's chance p of calling an action needed."""
+
+
+def judge_chance(judgement, obs: np.ndarray, action: np.ndarray, k: int, rng: np.random.Generator) -> float:
+    """The share of k reference actions a_ref ~ pi_J(.|s) against which the rlif-reference judge calls `action`
+    needed: Q_J(s, a) < threshold * Q_J(s, a_ref)."""
+    expert = judgement.judge_expert
+    with torch.no_grad():
+        mean, log_std = expert.actor(torch.as_tensor(obs, dtype=torch.float32).reshape(1, -1))
+    eps = rng.standard_normal((k, mean.shape[1]))
+    a_ref = np.tanh(mean.numpy() + np.exp(log_std.numpy()) * eps).astype(np.float32)
+    q_ref = expert.q_value(obs, a_ref)
+    q_l = expert.q_value(obs, np.asarray(action, np.float32)[None])[0]
+    return float(np.mean(q_l < judgement.threshold * q_ref))
+
+
+def chance_bins(chance: np.ndarray, ask: np.ndarray) -> list[dict[str, float]]:
+    """Per bin of the judge's chance p: decisions, mean p, the gate's ask rate, RLIF's 0.05 + 0.90 p."""
+    rows = []
+    for lo, hi in zip(CHANCE_BINS[:-1], CHANCE_BINS[1:], strict=True):
+        m = (chance >= lo) & (chance < hi)
+        if m.any():
+            p = float(chance[m].mean())
+            rows.append({"lo": lo, "hi": min(hi, 1.0), "decisions": int(m.sum()), "mean_chance": p,
+                         "gate_asks": float(ask[m].mean()), "rlif_takes_over": 0.05 + 0.90 * p})
+    return rows
+
+
+def print_chance_bins(chance: np.ndarray, ask: np.ndarray) -> None:
+    print("judge's chance p    decisions  mean p  gate asks  RLIF's participant (0.05 + 0.90 p)")
+    for r in chance_bins(chance, ask):
+        print(f"[{r['lo']:.1f}, {r['hi']:.1f}]{'':10}{r['decisions']:>9}  {r['mean_chance']:.3f}   {r['gate_asks']:.3f}"
+              f"      {r['rlif_takes_over']:.3f}")
 
 
 def _restore(folder: Path, protocol, env, seed: int):

@@ -9,7 +9,12 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
+
+from agsa.config import EnvConfig, MapBlock
+from agsa.participants.simulated import make_participant
+from agsa.sim.mujoco_env import MujocoEnv
 
 pytest.importorskip("mujoco")
 
@@ -36,6 +41,13 @@ def _simulate(out: Path, seed: int) -> Path:
     return out
 
 
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory) -> tuple[Path, Path]:
+    """Two tiny agsa-action-gate runs (seeds 0 and 1), shared by the tests of this file."""
+    root = tmp_path_factory.mktemp("gvj")
+    return _simulate(root / "a", seed=0), _simulate(root / "b", seed=1)
+
+
 def _rows(monkeypatch, csv_path: Path, run: Path, *extra: str) -> dict[str, str]:
     monkeypatch.setattr(sys, "argv", ["gate_vs_judge.py", str(run), "--protocol", str(PROTOCOL), "--decisions", "40",
                                       "--csv", str(csv_path), *extra])
@@ -43,8 +55,8 @@ def _rows(monkeypatch, csv_path: Path, run: Path, *extra: str) -> dict[str, str]
     return list(csv.DictReader(csv_path.open()))[-1]
 
 
-def test_the_gate_is_read_against_the_judge_on_its_own_and_on_another_learners_proposals(tmp_path, monkeypatch):
-    a, b = _simulate(tmp_path / "a", seed=0), _simulate(tmp_path / "b", seed=1)
+def test_the_gate_is_read_against_the_judge_on_its_own_and_on_another_learners_proposals(runs, tmp_path, monkeypatch):
+    a, b = runs
     out = tmp_path / "rows.csv"
     own = _rows(monkeypatch, out, a)
     same = _rows(monkeypatch, out, a, "--learner-from", str(a))
@@ -60,3 +72,42 @@ def test_the_gate_is_read_against_the_judge_on_its_own_and_on_another_learners_p
         # Both sides count the decisions that were asked for and needed: P(ask) P(needed | ask) = P(needed) P(ask | needed).
         if ask > 0 and base > 0:
             assert ask * prec == pytest.approx(base * rec, abs=2e-4)
+
+
+def test_the_judges_chance_leaves_the_figures_alone_and_is_binned(runs, tmp_path, monkeypatch, capsys):
+    a, _ = runs
+    out = tmp_path / "rows.csv"
+    plain = _rows(monkeypatch, out, a)
+    capsys.readouterr()
+    with_chance = _rows(monkeypatch, out, a, "--judge-samples", "8")
+    # The chance is estimated on its own stream: the decisions and verdicts are those of the plain run.
+    assert plain == with_chance
+    printed = capsys.readouterr().out
+    assert "judge's chance p" in printed and "0.05 + 0.90 p" in printed
+    counts = [int(line.split()[2]) for line in printed.splitlines() if line.startswith("[")]
+    assert sum(counts) == 40  # every decision falls in one bin
+
+
+def test_chance_bins_by_hand():
+    chance = np.array([0.0, 0.05, 0.2, 0.95, 1.0, 1.0])
+    ask = np.array([False, True, False, True, True, False])
+    rows = gvj.chance_bins(chance, ask)
+    assert [(r["lo"], r["decisions"]) for r in rows] == [(0.0, 2), (0.1, 1), (0.9, 3)]
+    assert rows[0]["gate_asks"] == 0.5 and rows[0]["mean_chance"] == pytest.approx(0.025)
+    assert rows[2]["gate_asks"] == pytest.approx(2 / 3) and rows[2]["rlif_takes_over"] == pytest.approx(0.05 + 0.9 * (2.95 / 3))
+
+
+def test_the_judges_chance_follows_its_rule():
+    judgement = make_participant("hopper-medium-rlif", seed=0).judgement
+    env = MujocoEnv(EnvConfig(kind="mujoco", gym_id="Hopper-v5", train_maps=MapBlock(0, 10), test_maps=MapBlock(50, 1)),
+                    seed=0)
+    obs = env.reset(0)
+    env.close()
+    rng = np.random.default_rng(0)
+    a = np.zeros(3, np.float32)
+    q_l = judgement.judge_expert.q_value(obs, a[None])[0]
+    assert q_l > 0  # Hopper's alive bonus: the judge's values at the start are positive
+    # Q_J(s, a) < c Q_J(s, a_ref): never for a tiny c, always for a huge one (Q_J(s, a_ref) > 0 there too).
+    for c, expected in ((1e-9, 0.0), (1e9, 1.0)):
+        judgement.threshold = c
+        assert gvj.judge_chance(judgement, obs, a, 16, rng) == expected
