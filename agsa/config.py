@@ -369,7 +369,10 @@ class OptionsConfig:
     is above 1/2), and an action a little better or worse below the threshold changes nothing the learner is
     told (BENCHMARKS.md, "A gate that asks with the judge's odds"). With the centred r_g the one-step
     difference is about 2p - 1 for a takeover judged needed with chance p; tau = 1/ln 19 = 0.34 makes a gate
-    sure either way ask with 0.95 and 0.05, RLIF's coin."""
+    sure either way ask with 0.95 and 0.05, RLIF's coin. Measured after it was built: on Hopper the judge's
+    chance is below 0.1 or above 0.9 at 93-95 % of decisions (BENCHMARKS.md, "Which needed actions it
+    misses"), so the premise does not hold there; what the option still changes is that a gate near
+    indifference asks about half the time instead of never."""
     # -- the gate's takeover budget
     takeover_budget: float = 0.0
     """Not in the paper: besides Eq. 1, Q_g(s,1) - Q_g(s,0) must be in the top ``takeover_budget`` fraction of

@@ -11,8 +11,10 @@ drive Hopper on the training reset seeds with the run's participant: at every ag
 Eq. 1 (greedy: no epsilon), and the participant's judge gives its verdict on the learner's proposed action
 (``judge(ctx).needed``: before the 95/5 coin). A takeover by the gate hands control to the participant for T
 steps, as in the run. Printed: the judge's base rate over the decision states, the gate's ask rate, its
-precision P(needed | ask), its recall P(ask | needed), and a gate that asks at random at the same rate for scale
-(its precision is the base rate). A human-gated run (RLIF) asks by the participant's own rule (the judge, then the
+precision P(needed | ask), its recall P(ask | needed), the recall counting a takeover at the next decision too
+(``recall_or_next``: a needed action let pass and the very next one, a step later, taken over), a gate that asks
+at random at the same rate for scale (its precision is the base rate), and the gate's mean advantage
+Q_g(s,1) - Q_g(s,0) where the judge calls the action needed and where it does not. A human-gated run (RLIF) asks by the participant's own rule (the judge, then the
 95/5 coin). And the learner's critic at the same states: its mean Q(s, a_learner), its mean Q(s, a_participant)
 (a sample of the participant's policy) and the share of states where it prefers the participant's action, i.e.
 whether what the learner was taught ranks the expert's action above its own, as the judge does.
@@ -71,7 +73,8 @@ def main() -> int:
         agents.policy = learner_agents.policy
     critic = getattr(learner_trainer.learner, "rl", learner_trainer.learner).qf
     human_gated = agents.gate is None
-    asks, needed, q_l, q_h, chance = [], [], [], [], []
+    asks, needed, q_l, q_h, chance, advantage, episode = [], [], [], [], [], [], []
+    n_episode = 0
     p_rng = np.random.default_rng([args.seed, 7])
     obs, step = env.reset(), 0
     while len(asks) < args.decisions:
@@ -80,8 +83,11 @@ def main() -> int:
         if human_gated:
             intervene = bool(participant.wants_takeover(ctx))
         else:  # past any epsilon schedule: Eq. 1 alone
-            intervene = bool(agents.gate.decide(obs, a, env_step=10**9).intervene)
+            decision = agents.gate.decide(obs, a, env_step=10**9)
+            intervene = bool(decision.intervene)
+            advantage.append(decision.q1 - decision.q0)
         asks.append(intervene)
+        episode.append(n_episode)
         needed.append(bool(participant.judgement.judge(ctx).needed))
         if args.judge_samples > 0:
             chance.append(judge_chance(participant.judgement, obs, a, args.judge_samples, p_rng))
@@ -97,9 +103,14 @@ def main() -> int:
             res = env.step(np.asarray(act, np.float32))
             obs, step = res.obs, step + 1
             if res.done:
-                obs = env.reset()
+                obs, n_episode = env.reset(), n_episode + 1
                 break
-    ask, need = np.array(asks), np.array(needed)
+    ask, need, ep = np.array(asks), np.array(needed), np.array(episode)
+    # A needed action the gate let pass, then asked at the very next decision of the episode (one step later):
+    # the gate is late, not blind.
+    late = np.zeros_like(ask)
+    late[:-1] = ~ask[:-1] & need[:-1] & ask[1:] & (ep[1:] == ep[:-1])
+    adv = np.array(advantage) if advantage else np.full(len(ask), np.nan)
     row = {
         "run": args.run.name, "checkpoint_step": int(trainer.updates),
         "learner_from": (args.learner_from or args.run).name, "learner_step": int(learner_trainer.updates),
@@ -107,7 +118,10 @@ def main() -> int:
         "judge_base_rate": need.mean(), "gate_ask_rate": ask.mean(),
         "precision": need[ask].mean() if ask.any() else float("nan"),
         "recall": ask[need].mean() if need.any() else float("nan"),
+        "recall_or_next": (ask | late)[need].mean() if need.any() else float("nan"),
         "random_gate_precision": need.mean(),
+        "gate_advantage_needed": float(np.mean(adv[need])) if need.any() else float("nan"),
+        "gate_advantage_unneeded": float(np.mean(adv[~need])) if (~need).any() else float("nan"),
         "critic_q_learner": float(np.mean(q_l)), "critic_q_participant": float(np.mean(q_h)),
         "critic_prefers_participant": float(np.mean(np.array(q_h) > np.array(q_l))),
     }

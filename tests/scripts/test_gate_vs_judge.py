@@ -69,6 +69,7 @@ def test_the_gate_is_read_against_the_judge_on_its_own_and_on_another_learners_p
     for r in (own, other):
         base, ask, prec, rec = (float(r[k]) for k in ("judge_base_rate", "gate_ask_rate", "precision", "recall"))
         assert 0 <= base <= 1 and 0 <= ask <= 1
+        assert float(r["recall_or_next"]) >= rec  # a takeover at the decision itself counts in both
         # Both sides count the decisions that were asked for and needed: P(ask) P(needed | ask) = P(needed) P(ask | needed).
         if ask > 0 and base > 0:
             assert ask * prec == pytest.approx(base * rec, abs=2e-4)
