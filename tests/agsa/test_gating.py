@@ -62,6 +62,12 @@ def test_td_target_discounts_the_takeover_as_an_option():
     assert math.isclose(y[1], lam * r_psi[1, 0] + gamma * q_next_t[1, a_star[1]], rel_tol=1e-5)
     # terminated inside the takeover: no bootstrap
     assert math.isclose(y[2], lam * r_psi[2, :2].sum(), rel_tol=1e-5, abs_tol=1e-7)
+    # A myopic gate (gamma_g = 0, condition agsa-myopic-gate): every target is the transition's own r_g.
+    myopic = ValueGateLearner(OBS, with_overrides(cfg, {"gating": {"gamma": 0.0}}))
+    myopic.q.load_state_dict(learner.q.state_dict())
+    myopic.q_target.load_state_dict(learner.q_target.state_dict())
+    assert torch.allclose(torch.as_tensor(myopic.td_target(b, rm)), torch.as_tensor(myopic.gate_rewards(b, rm)), atol=1e-7)
+    assert not math.isclose(y[0], float(myopic.td_target(b, rm)[0]), rel_tol=1e-3)
 
     ablated = ValueGateLearner(OBS, with_overrides(cfg, {"ablations": {"use_pref_feedback": False}, "options": {"eval_centred": True}}))
     r = ablated.gate_rewards(b, rm)

@@ -115,6 +115,10 @@ def test_the_reference_protocol_resolves_to_the_references_settings():
     soft = proto.condition("agsa-soft-gate").resolved().cfg
     assert soft.options.gate_temperature == pytest.approx(1 / math.log(19), abs=1e-4)
     assert replace(soft, options=replace(soft.options, gate_temperature=0.0)) == gate
+    # agsa-myopic-gate is agsa-action-gate but for the gate's discount (0: Q_g's advantage is one step's r_g).
+    myopic = proto.condition("agsa-myopic-gate").resolved().cfg
+    assert myopic.gating.gamma == 0.0 and gate.gating.gamma == 0.99
+    assert replace(myopic, gating=replace(myopic.gating, gamma=0.99)) == gate
     # The oracle-gate diagnostics are agsa-prior and agsa-selective but for whose decisions take over.
     for base, oracle in (("agsa-prior", "agsa-prior-oracle-gate"), ("agsa-selective", "agsa-selective-oracle-gate"),
                          ("agsa-action-gate", "agsa-action-gate-oracle-gate")):
@@ -136,7 +140,7 @@ def test_the_other_reference_protocols_are_hoppers_but_for_the_environment_and_t
     # HalfCheetah never terminates: the two ablations of how a fall is stored are left out there.
     falls = {"rlif-terminal", "rlif-fall-penalty"} if env == "halfcheetah" else set()
     assert {c.name for c in other.model.conditions} == {c.name for c in hopper.model.conditions} - falls
-    for name in ("rlif", "agsa", "agsa-prior", "agsa-selective", "agsa-action-gate", "agsa-action-gate-mild", "agsa-soft-gate",
+    for name in ("rlif", "agsa", "agsa-prior", "agsa-selective", "agsa-action-gate", "agsa-action-gate-mild", "agsa-soft-gate", "agsa-myopic-gate",
                  "agsa-prior-oracle-gate", "agsa-selective-oracle-gate", "agsa-action-gate-oracle-gate", "rlif-extend", "rlif-our-sac", "rlif-no-prior", "dagger", "failure-prediction"):
         assert other.condition(name).resolved().cfg == hopper.condition(name).resolved().cfg, name
     b = other.condition("bcva").resolved().cfg.baselines
