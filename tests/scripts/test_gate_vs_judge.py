@@ -112,3 +112,33 @@ def test_the_judges_chance_follows_its_rule():
     for c, expected in ((1e-9, 0.0), (1e9, 1.0)):
         judgement.threshold = c
         assert gvj.judge_chance(judgement, obs, a, 16, rng) == expected
+
+
+_probe_spec = importlib.util.spec_from_file_location("gate_data_probe", ROOT / "experiments" / "gate_data_probe.py")
+assert _probe_spec is not None and _probe_spec.loader is not None
+probe = importlib.util.module_from_spec(_probe_spec)
+_probe_spec.loader.exec_module(probe)
+
+
+def test_the_probes_classifier_learns_a_separable_rule():
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(2000, 4)).astype(np.float32) * np.array([1.0, 10.0, 0.1, 1.0], np.float32)
+    y = ((x[:, 0] + x[:, 1] / 10) > 0).astype(np.float32)  # features of different scales: standardised inside
+    predict = probe.fit_classifier(x[:1000], y[:1000], epochs=20)
+    assert np.mean((predict(x[1000:]) > 0.5) == (y[1000:] > 0.5)) > 0.95
+
+
+def test_the_probe_reads_a_runs_d_g_against_the_judge(runs, tmp_path, monkeypatch):
+    a, _ = runs
+    out = tmp_path / "probe.csv"
+    monkeypatch.setattr(sys, "argv", ["gate_data_probe.py", str(a), "--protocol", str(PROTOCOL), "--rows", "100",
+                                      "--judge-samples", "8", "--epochs", "5", "--csv", str(out)])
+    assert probe.main() == 0
+    row = list(csv.DictReader(out.open()))[-1]
+    assert int(row["rows"]) == 100 and 0 < int(row["takeover_rows"]) < 100
+    assert int(row["classifier_train_rows"]) <= int(row["takeover_rows"])
+    for k in ("answers_agree_with_judge", "certain_needed_share", "gate_asks_clear"):
+        assert 0.0 <= float(row[k]) <= 1.0, k
+    # The takeover rows' answers are the participant's own verdicts on the same (s, a): the judge agrees with them
+    # wherever its chance is not a coin (the reference rule draws its verdict once per step).
+    assert float(row["answers_agree_with_judge"]) > 0.8
