@@ -119,6 +119,8 @@ def test_the_reference_protocol_resolves_to_the_references_settings():
     myopic = proto.condition("agsa-myopic-gate").resolved().cfg
     assert myopic.gating.gamma == 0.0 and gate.gating.gamma == 0.99
     assert replace(myopic, gating=replace(myopic.gating, gamma=0.99)) == gate
+    boot = proto.condition("agsa-myopic-bootstrap-gate").resolved().cfg
+    assert replace(boot, options=replace(boot.options, bootstrap_heads=0)) == myopic and boot.options.bootstrap_heads == 5
     # The oracle-gate diagnostics are agsa-prior and agsa-selective but for whose decisions take over.
     for base, oracle in (("agsa-prior", "agsa-prior-oracle-gate"), ("agsa-selective", "agsa-selective-oracle-gate"),
                          ("agsa-action-gate", "agsa-action-gate-oracle-gate")):
@@ -140,7 +142,7 @@ def test_the_other_reference_protocols_are_hoppers_but_for_the_environment_and_t
     # HalfCheetah never terminates: the two ablations of how a fall is stored are left out there.
     falls = {"rlif-terminal", "rlif-fall-penalty"} if env == "halfcheetah" else set()
     assert {c.name for c in other.model.conditions} == {c.name for c in hopper.model.conditions} - falls
-    for name in ("rlif", "agsa", "agsa-prior", "agsa-selective", "agsa-action-gate", "agsa-action-gate-mild", "agsa-soft-gate", "agsa-myopic-gate",
+    for name in ("rlif", "agsa", "agsa-prior", "agsa-selective", "agsa-action-gate", "agsa-action-gate-mild", "agsa-soft-gate", "agsa-myopic-gate", "agsa-myopic-bootstrap-gate",
                  "agsa-prior-oracle-gate", "agsa-selective-oracle-gate", "agsa-action-gate-oracle-gate", "rlif-extend", "rlif-our-sac", "rlif-no-prior", "dagger", "failure-prediction"):
         assert other.condition(name).resolved().cfg == hopper.condition(name).resolved().cfg, name
     b = other.condition("bcva").resolved().cfg.baselines
