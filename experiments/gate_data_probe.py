@@ -21,7 +21,6 @@ enough and its training is what loses them. Not in the paper; a reading, not a c
 from __future__ import annotations
 
 import argparse
-import csv
 import importlib.util
 import sys
 from pathlib import Path
@@ -117,12 +116,7 @@ def main() -> int:
     }
     print("  ".join(f"{k} {v:.3f}" if isinstance(v, float) else f"{k} {v}" for k, v in row.items()))
     if args.csv is not None:
-        new = not args.csv.exists()
-        with args.csv.open("a", newline="") as fh:
-            w = csv.DictWriter(fh, fieldnames=list(row))
-            if new:
-                w.writeheader()
-            w.writerow({k: round(v, 4) if isinstance(v, float) else v for k, v in row.items()})
+        gvj.append_row(args.csv, row)
     env.close()
     return 0
 

@@ -129,14 +129,19 @@ def main() -> int:
     if chance:
         print_chance_bins(np.array(chance), ask)
     if args.csv is not None:
-        new = not args.csv.exists()
-        with args.csv.open("a", newline="") as fh:
-            w = csv.DictWriter(fh, fieldnames=list(row))
-            if new:
-                w.writeheader()
-            w.writerow({k: round(v, 4) if isinstance(v, float) else v for k, v in row.items()})
+        append_row(args.csv, row)
     env.close()
     return 0
+
+
+def append_row(path: Path, row: dict) -> None:
+    """One summary row appended to a CSV (its header written first when the file is new), floats to 4 decimals."""
+    new = not path.exists()
+    with path.open("a", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(row))
+        if new:
+            w.writeheader()
+        w.writerow({k: round(v, 4) if isinstance(v, float) else v for k, v in row.items()})
 
 
 CHANCE_BINS = (0.0, 0.1, 0.3, 0.5, 0.7, 0.9, 1.0001)
