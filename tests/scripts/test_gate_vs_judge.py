@@ -4,7 +4,6 @@ against its participant's judge, on its own learner's proposals and on another r
 from __future__ import annotations
 
 import csv
-import importlib.util
 import subprocess
 import sys
 from pathlib import Path
@@ -18,12 +17,10 @@ from agsa.sim.mujoco_env import MujocoEnv
 
 pytest.importorskip("mujoco")
 
+from tests.scripts import load_script
+
 ROOT = Path(__file__).resolve().parents[2]
-_spec = importlib.util.spec_from_file_location("gate_vs_judge", ROOT / "experiments" / "gate_vs_judge.py")
-assert _spec is not None and _spec.loader is not None
-gvj = importlib.util.module_from_spec(_spec)
-sys.modules["gate_vs_judge"] = gvj
-_spec.loader.exec_module(gvj)
+gvj = load_script("experiments/gate_vs_judge.py")
 
 PROTOCOL = ROOT / "study_protocols" / "hopper_rlif.toml"
 SMALL = ["learner.hidden=[32,32]", "learner.critic_ensemble_size=2", "learner.batch_size=32", "learner.learning_starts=32",
@@ -114,10 +111,7 @@ def test_the_judges_chance_follows_its_rule():
         assert gvj.judge_chance(judgement, obs, a, 16, rng) == expected
 
 
-_probe_spec = importlib.util.spec_from_file_location("gate_data_probe", ROOT / "experiments" / "gate_data_probe.py")
-assert _probe_spec is not None and _probe_spec.loader is not None
-probe = importlib.util.module_from_spec(_probe_spec)
-_probe_spec.loader.exec_module(probe)
+probe = load_script("experiments/gate_data_probe.py")
 
 
 def test_the_probes_classifier_learns_a_separable_rule():

@@ -3,19 +3,15 @@ one clear line (scripts/make_results.py)."""
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 import textwrap
 from pathlib import Path
 
 import pytest
 
+from tests.scripts import load_script
+
 ROOT = Path(__file__).resolve().parents[2]
-_spec = importlib.util.spec_from_file_location("make_results", ROOT / "scripts" / "make_results.py")
-assert _spec is not None and _spec.loader is not None
-mr = importlib.util.module_from_spec(_spec)
-sys.modules["make_results"] = mr  # dataclasses look their module up there
-_spec.loader.exec_module(mr)
+mr = load_script("scripts/make_results.py")
 
 
 def test_results_page_matches_the_committed_tables() -> None:

@@ -4,17 +4,14 @@ values for that domain (hand-checked figures; the run folders are written as mai
 from __future__ import annotations
 
 import csv
-import importlib.util
 import json
 import sys
 from pathlib import Path
 
+from tests.scripts import load_script
+
 ROOT = Path(__file__).resolve().parents[2]
-_spec = importlib.util.spec_from_file_location("table1", ROOT / "experiments" / "table1.py")
-assert _spec is not None and _spec.loader is not None
-t1 = importlib.util.module_from_spec(_spec)
-sys.modules["table1"] = t1
-_spec.loader.exec_module(t1)
+t1 = load_script("experiments/table1.py")
 
 
 def _run(root: Path, name: str, gym_id: str, participant: str, condition: str, seed: int, score: float) -> Path:
