@@ -121,6 +121,11 @@ def test_the_reference_protocol_resolves_to_the_references_settings():
     assert replace(myopic, gating=replace(myopic.gating, gamma=0.99)) == gate
     boot = proto.condition("agsa-myopic-bootstrap-gate").resolved().cfg
     assert replace(boot, options=replace(boot.options, bootstrap_heads=0)) == myopic and boot.options.bootstrap_heads == 5
+    # agsa-myopic-explore-gate is agsa-myopic-gate but for its epsilon, held at 0.3 (agsa-selective: 0.3 -> 0.05).
+    explore = proto.condition("agsa-myopic-explore-gate").resolved().cfg
+    assert (explore.options.epsilon_start, explore.options.epsilon_end) == (0.3, 0.3)
+    assert (myopic.options.epsilon_start, myopic.options.epsilon_end) == (0.3, 0.05)
+    assert replace(explore, options=replace(explore.options, epsilon_end=0.05)) == myopic
     # The oracle-gate diagnostics are agsa-prior and agsa-selective but for whose decisions take over.
     for base, oracle in (("agsa-prior", "agsa-prior-oracle-gate"), ("agsa-selective", "agsa-selective-oracle-gate"),
                          ("agsa-action-gate", "agsa-action-gate-oracle-gate")):
@@ -142,7 +147,7 @@ def test_the_other_reference_protocols_are_hoppers_but_for_the_environment_and_t
     # HalfCheetah never terminates: the two ablations of how a fall is stored are left out there.
     falls = {"rlif-terminal", "rlif-fall-penalty"} if env == "halfcheetah" else set()
     assert {c.name for c in other.model.conditions} == {c.name for c in hopper.model.conditions} - falls
-    for name in ("rlif", "agsa", "agsa-prior", "agsa-selective", "agsa-action-gate", "agsa-action-gate-mild", "agsa-soft-gate", "agsa-myopic-gate", "agsa-myopic-bootstrap-gate",
+    for name in ("rlif", "agsa", "agsa-prior", "agsa-selective", "agsa-action-gate", "agsa-action-gate-mild", "agsa-soft-gate", "agsa-myopic-gate", "agsa-myopic-bootstrap-gate", "agsa-myopic-explore-gate",
                  "agsa-prior-oracle-gate", "agsa-selective-oracle-gate", "agsa-action-gate-oracle-gate", "rlif-extend", "rlif-our-sac", "rlif-no-prior", "dagger", "failure-prediction"):
         assert other.condition(name).resolved().cfg == hopper.condition(name).resolved().cfg, name
     b = other.condition("bcva").resolved().cfg.baselines
