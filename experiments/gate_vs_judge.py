@@ -28,6 +28,17 @@ calling the proposed action needed: the share of K fresh reference actions a_ref
 Q_J(s, a_l) < 0.99 Q_J(s, a_ref) (its own stream, so the figures above are unchanged). Printed by bins of p:
 how often the gate asked, beside the chance RLIF's participant takes over, 0.05 + 0.90 p (the 95/5 coin on
 the judge's verdict) — whether the gate asks with the judge's odds or thresholds them.
+
+``--action-probe K`` (rlif-reference judges only) asks, at every decision state, whether the gate and the learner's
+critic rank *actions* as the judge does — the only part of a takeover signal a learner can follow, since its policy
+moves along the action, not the state. K actions around the proposed one (a + N(0, ``--probe-noise``), clipped to
+the action box, on their own stream so the figures above are unchanged) are scored by the judge's critic Q_J(s, a_k)
+(the rule's reference action is the same for all K, so Q_J alone orders them), by the gate's advantage
+Q_g(s, a_k, 1) - Q_g(s, a_k, 0) (an action gate; a gate that sees the state only scores every a_k alike) and by the
+learner's critic Q(s, a_k). Printed: the mean over states of the within-state Spearman correlation of the gate's
+advantage with -Q_J (1: it would rather take over the actions the judge values less), of the learner's critic with
+Q_J (1: what the learner was taught orders its actions as the judge does), and the share of states where the gate's
+decision differs between the K actions (where a change of action alone changes whether it takes over).
 """
 
 from __future__ import annotations
@@ -42,6 +53,7 @@ import torch
 
 from agsa.checkpoint import load_checkpoint
 from agsa.conditions import get_condition
+from agsa.gating import gate_input
 from agsa.participants import DriveContext, make_participant
 from agsa.resolve import resolve_config
 from agsa.sim import make_env
@@ -58,6 +70,9 @@ def main() -> int:
     ap.add_argument("--csv", type=Path, default=None, help="append one summary row here")
     ap.add_argument("--judge-samples", type=int, default=0,
                     help="reference actions per decision to estimate the judge's chance of 'needed' (0: off)")
+    ap.add_argument("--action-probe", type=int, default=0,
+                    help="actions per decision around the proposed one to rank by gate, critic and judge (0: off)")
+    ap.add_argument("--probe-noise", type=float, default=0.3, help="std of the probe's action noise")
     ap.add_argument("--learner-from", type=Path, default=None,
                     help="another run folder whose learner proposes the actions (RUN's gate still decides)")
     args = ap.parse_args()
@@ -74,8 +89,10 @@ def main() -> int:
     critic = getattr(learner_trainer.learner, "rl", learner_trainer.learner).qf
     human_gated = agents.gate is None
     asks, needed, q_l, q_h, chance, advantage, episode = [], [], [], [], [], [], []
+    probes: list[dict[str, float]] = []
     n_episode = 0
     p_rng = np.random.default_rng([args.seed, 7])
+    probe_rng = np.random.default_rng([args.seed, 11])
     obs, step = env.reset(), 0
     while len(asks) < args.decisions:
         a = agents.policy.act(obs, explore=True)
@@ -91,6 +108,12 @@ def main() -> int:
         needed.append(bool(participant.judgement.judge(ctx).needed))
         if args.judge_samples > 0:
             chance.append(judge_chance(participant.judgement, obs, a, args.judge_samples, p_rng))
+        if args.action_probe > 0:
+            probes.append(action_probe(
+                obs, a, args.action_probe, args.probe_noise, probe_rng, -1.0, 1.0,  # the MuJoCo tasks' action box
+                judge_q=lambda o, acts: participant.judgement.judge_expert.q_value(o, acts),
+                gate_adv=None if human_gated else lambda o, acts: gate_advantages(agents.gate, o, acts),
+                critic_q=lambda o, acts: critic_values(critic, o, acts)))
         a_h = np.asarray(participant.act(ctx), np.float32)
         with torch.no_grad():
             x = torch.as_tensor(np.stack([obs, obs]), dtype=torch.float32)
@@ -125,6 +148,8 @@ def main() -> int:
         "critic_q_learner": float(np.mean(q_l)), "critic_q_participant": float(np.mean(q_h)),
         "critic_prefers_participant": float(np.mean(np.array(q_h) > np.array(q_l))),
     }
+    if probes:
+        row.update(summarise_probes(probes))
     print("  ".join(f"{k} {v:.3f}" if isinstance(v, float) else f"{k} {v}" for k, v in row.items()))
     if chance:
         print_chance_bins(np.array(chance), ask)
@@ -142,6 +167,59 @@ def append_row(path: Path, row: dict) -> None:
         if new:
             w.writeheader()
         w.writerow({k: round(v, 4) if isinstance(v, float) else v for k, v in row.items()})
+
+
+def spearman(x: np.ndarray, y: np.ndarray) -> float:
+    """Spearman's rank correlation of two samples without ties (continuous scores); nan if either is constant."""
+    if np.ptp(x) == 0 or np.ptp(y) == 0:
+        return float("nan")
+    rx, ry = np.argsort(np.argsort(x)), np.argsort(np.argsort(y))
+    return float(np.corrcoef(rx, ry)[0, 1])
+
+
+def action_probe(obs, action, k, noise, rng, low, high, judge_q, gate_adv, critic_q) -> dict[str, float]:
+    """At one state: k actions around ``action`` ranked by the judge's critic, the gate's advantage (None: a
+    human-gated run) and the learner's critic. Returns the within-state rank correlations (the gate's advantage
+    with -Q_J, the critic with Q_J) and whether the gate's decision (advantage > 0) differs among the k actions."""
+    acts = np.clip(np.asarray(action, np.float32)[None] + noise * rng.standard_normal((k, len(action))), low, high)
+    acts = acts.astype(np.float32)
+    j = np.asarray(judge_q(obs, acts), np.float64)
+    out = {"critic_rho": spearman(np.asarray(critic_q(obs, acts), np.float64), j)}
+    if gate_adv is not None:
+        g = np.asarray(gate_adv(obs, acts), np.float64)
+        out["gate_rho"] = spearman(g, -j)
+        out["gate_flips"] = float(bool((g > 0).any() and (g <= 0).any()))
+    return out
+
+
+def summarise_probes(probes: list[dict[str, float]]) -> dict[str, float]:
+    """Means over the probed states (nan correlations, from constant scores, left out; their share reported)."""
+    row = {}
+    for key in ("gate_rho", "critic_rho", "gate_flips"):
+        vals = np.array([p[key] for p in probes if key in p], np.float64)
+        if vals.size:
+            row[f"probe_{key}"] = float(np.nanmean(vals)) if np.isfinite(vals).any() else float("nan")
+            if key != "gate_flips":
+                row[f"probe_{key}_undefined"] = float(np.mean(~np.isfinite(vals)))
+    return row
+
+
+def gate_advantages(gate, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
+    """Q_g(s, a_k, 1) - Q_g(s, a_k, 0) for each row of ``actions``, with the head the gate decides by."""
+    x = np.stack([gate_input(obs, a, gate.options) for a in actions])
+    with torch.no_grad():
+        q = gate.q(torch.as_tensor(x, dtype=torch.float32))
+    if q.dim() == 3:  # bootstrapped heads (K, heads, 2)
+        q = q[:, gate.head]
+    return (q[:, 1] - q[:, 0]).numpy()
+
+
+def critic_values(critic, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
+    """The learner's critic Q(s, a_k) for each row of ``actions`` (the mean of its ensemble)."""
+    x = torch.as_tensor(np.repeat(np.asarray(obs, np.float32)[None], len(actions), 0))
+    with torch.no_grad():
+        q = critic(x, torch.as_tensor(actions, dtype=torch.float32))  # (members, batch, 1)
+    return q.reshape(-1, len(actions)).mean(0).numpy()
 
 
 CHANCE_BINS = (0.0, 0.1, 0.3, 0.5, 0.7, 0.9, 1.0001)

@@ -136,3 +136,37 @@ def test_the_probe_reads_a_runs_d_g_against_the_judge(runs, tmp_path, monkeypatc
     # The takeover rows' answers are the participant's own verdicts on the same (s, a): the judge agrees with them
     # wherever its chance is not a coin (the reference rule draws its verdict once per step).
     assert float(row["answers_agree_with_judge"]) > 0.8
+
+
+def test_spearman_and_the_action_probe_by_hand():
+    x = np.array([0.1, 0.5, 0.3, 0.9])
+    assert gvj.spearman(x, 2 * x + 1) == pytest.approx(1.0) and gvj.spearman(x, -x) == pytest.approx(-1.0)
+    assert np.isnan(gvj.spearman(x, np.ones(4)))  # a score that does not depend on the action: no ranking
+    rng = np.random.default_rng(0)
+    obs, a = np.zeros(5, np.float32), np.zeros(3, np.float32)
+    judge = lambda o, acts: -np.sum(acts ** 2, axis=1)  # noqa: E731 - the judge prefers small actions
+    # A gate that would rather take over the actions the judge values less, and a critic that agrees with the judge.
+    p = gvj.action_probe(obs, a, 16, 0.3, rng, -1.0, 1.0, judge_q=judge, gate_adv=lambda o, acts: -judge(o, acts) - 0.05,
+                         critic_q=judge)
+    assert p["gate_rho"] == pytest.approx(1.0) and p["critic_rho"] == pytest.approx(1.0)
+    assert p["gate_flips"] == 1.0  # some of the 16 actions are above the gate's 0.05, some below
+    # A state-only gate scores all actions alike (undefined rank correlation, never a flip); an inverted critic.
+    p = gvj.action_probe(obs, a, 16, 0.3, rng, -1.0, 1.0, judge_q=judge, gate_adv=lambda o, acts: np.full(len(acts), 0.2),
+                         critic_q=lambda o, acts: -judge(o, acts))
+    assert np.isnan(p["gate_rho"]) and p["gate_flips"] == 0.0 and p["critic_rho"] == pytest.approx(-1.0)
+    row = gvj.summarise_probes([{"gate_rho": 1.0, "critic_rho": 0.5, "gate_flips": 1.0},
+                                {"gate_rho": float("nan"), "critic_rho": -0.5, "gate_flips": 0.0}])
+    assert row["probe_gate_rho"] == 1.0 and row["probe_gate_rho_undefined"] == 0.5
+    assert row["probe_critic_rho"] == 0.0 and row["probe_gate_flips"] == 0.5
+
+
+def test_the_action_probe_leaves_the_figures_alone(runs, tmp_path, monkeypatch):
+    a, _ = runs
+    out = tmp_path / "rows.csv"
+    plain = _rows(monkeypatch, out, a)
+    probed = _rows(monkeypatch, tmp_path / "probed.csv", a, "--action-probe", "8")
+    # Its actions come from their own stream: the decisions and verdicts are the plain run's.
+    assert {k: probed[k] for k in plain} == plain
+    for k in ("probe_gate_rho", "probe_critic_rho"):
+        assert -1.0 <= float(probed[k]) <= 1.0, k
+    assert 0.0 <= float(probed["probe_gate_flips"]) <= 1.0
