@@ -81,6 +81,9 @@ def main() -> int:
     env = make_env(protocol.env_config(), split="train", seed=args.seed)
     run, trainer, agents, resolved = _restore(args.run, protocol, env, args.seed)
     participant = make_participant(run["participant"], seed=args.seed)
+    if (args.judge_samples or args.action_probe) and not hasattr(participant.judgement, "judge_expert"):
+        ap.error(f"--judge-samples and --action-probe need a participant judged by a fixed expert (rlif-reference); "
+                 f"{run['participant']!r} judges by {participant.judgement.name!r}")
     T = resolved.cfg.algorithm.takeover_steps
     learner_trainer = trainer
     if args.learner_from is not None:
