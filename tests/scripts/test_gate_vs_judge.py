@@ -28,10 +28,10 @@ SMALL = ["learner.hidden=[32,32]", "learner.critic_ensemble_size=2", "learner.ba
 """The reference protocol's settings shrunk so a run of a few hundred steps takes seconds."""
 
 
-def _simulate(out: Path, seed: int) -> Path:
+def _simulate(out: Path, seed: int, participant: str = "hopper-medium-rlif") -> Path:
     sets = [a for s in SMALL for a in ("--set", s)]
     subprocess.run([sys.executable, str(ROOT / "main.py"), "simulate", "--protocol", str(PROTOCOL),
-                    "--condition", "agsa-action-gate", "--participant", "hopper-medium-rlif", "--env-steps", "200",
+                    "--condition", "agsa-action-gate", "--participant", participant, "--env-steps", "200",
                     "--seed", str(seed), "--out", str(out), "--db", "none", "--no-progress", "--eval-every", "0",
                     "--test-episodes", "1", *sets], check=True, cwd=ROOT, capture_output=True)
     assert (out / "checkpoint.pt").exists()
@@ -170,3 +170,13 @@ def test_the_action_probe_leaves_the_figures_alone(runs, tmp_path, monkeypatch):
     for k in ("probe_gate_rho", "probe_critic_rho"):
         assert -1.0 <= float(probed[k]) <= 1.0, k
     assert 0.0 <= float(probed["probe_gate_flips"]) <= 1.0
+
+
+def test_the_judges_readings_need_a_fixed_judge(tmp_path, monkeypatch, capsys):
+    run = _simulate(tmp_path / "paper-text", seed=0, participant="hopper-medium")  # the paper text's value rule
+    for flag in ("--action-probe", "--judge-samples"):
+        monkeypatch.setattr(sys, "argv", ["gate_vs_judge.py", str(run), "--protocol", str(PROTOCOL), "--decisions", "5",
+                                          flag, "4"])
+        with pytest.raises(SystemExit) as exc:
+            gvj.main()
+        assert exc.value.code == 2 and "need a participant judged by a fixed expert" in capsys.readouterr().err
