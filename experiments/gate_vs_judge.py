@@ -163,8 +163,16 @@ def main() -> int:
 
 
 def append_row(path: Path, row: dict) -> None:
-    """One summary row appended to a CSV (its header written first when the file is new), floats to 4 decimals."""
-    new = not path.exists()
+    """One summary row appended to a CSV (its header written first when the file is new), floats to 4 decimals.
+    A row whose columns are not the file's (another reading's, e.g. with ``--action-probe``) is refused: appended,
+    its values would sit under the wrong headers."""
+    new = not path.exists() or path.stat().st_size == 0
+    if not new:
+        with path.open(newline="") as fh:
+            header = next(csv.reader(fh), [])
+        if header != list(row):
+            raise SystemExit(f"{path} has the columns of another reading ({len(header)} columns, this row "
+                             f"{len(row)}): give --csv a new file")
     with path.open("a", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=list(row))
         if new:

@@ -180,3 +180,12 @@ def test_the_judges_readings_need_a_fixed_judge(tmp_path, monkeypatch, capsys):
         with pytest.raises(SystemExit) as exc:
             gvj.main()
         assert exc.value.code == 2 and "need a participant judged by a fixed expert" in capsys.readouterr().err
+
+
+def test_a_row_of_other_columns_is_not_appended_under_the_wrong_headers(tmp_path):
+    out = tmp_path / "rows.csv"
+    gvj.append_row(out, {"run": "a", "recall": 0.5})
+    gvj.append_row(out, {"run": "b", "recall": 0.25})
+    with pytest.raises(SystemExit, match="columns of another reading"):
+        gvj.append_row(out, {"run": "c", "recall": 0.1, "probe_gate_rho": 0.2})
+    assert list(csv.DictReader(out.open())) == [{"run": "a", "recall": "0.5"}, {"run": "b", "recall": "0.25"}]
