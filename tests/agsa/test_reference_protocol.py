@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agsa.conditions import Condition
+from agsa.conditions import Condition, get_condition
 from agsa.config import EnvConfig, MapBlock, with_overrides
 from agsa.loop import StepRecord
 from agsa.participants.base import DriveContext
@@ -126,6 +126,15 @@ def test_the_reference_protocol_resolves_to_the_references_settings():
     assert (explore.options.epsilon_start, explore.options.epsilon_end) == (0.3, 0.3)
     assert (myopic.options.epsilon_start, myopic.options.epsilon_end) == (0.3, 0.05)
     assert replace(explore, options=replace(explore.options, epsilon_end=0.05)) == myopic
+    # agsa-selective-fp-gate: Table 2's failure-prediction gate on agsa-selective's learner path with RLIF's prior
+    # data: the learner's settings and writes are those of agsa-selective-oracle-gate, which learned.
+    fp = proto.condition("agsa-selective-fp-gate")
+    fpc, oracle_sel = fp.resolved().cfg, proto.condition("agsa-selective-oracle-gate").resolved().cfg
+    assert fp.method_name == "agsa-fp-gate" and get_condition("agsa-fp-gate").labels_takeovers
+    assert fpc.learner == oracle_sel.learner and fpc.algorithm.takeover_steps == 4
+    for key in ("fall_handling", "prior_expert_episodes", "failure_as_takeover", "learner_continues_through_takeover"):
+        assert getattr(fpc.options, key) == getattr(oracle_sel.options, key), key
+    assert not fpc.options.gate_oracle and fpc.intervention == oracle_sel.intervention
     # The oracle-gate diagnostics are agsa-prior and agsa-selective but for whose decisions take over.
     for base, oracle in (("agsa-prior", "agsa-prior-oracle-gate"), ("agsa-selective", "agsa-selective-oracle-gate"),
                          ("agsa-action-gate", "agsa-action-gate-oracle-gate")):
@@ -147,7 +156,7 @@ def test_the_other_reference_protocols_are_hoppers_but_for_the_environment_and_t
     # HalfCheetah never terminates: the two ablations of how a fall is stored are left out there.
     falls = {"rlif-terminal", "rlif-fall-penalty"} if env == "halfcheetah" else set()
     assert {c.name for c in other.model.conditions} == {c.name for c in hopper.model.conditions} - falls
-    for name in ("rlif", "agsa", "agsa-prior", "agsa-selective", "agsa-action-gate", "agsa-action-gate-mild", "agsa-soft-gate", "agsa-myopic-gate", "agsa-myopic-bootstrap-gate", "agsa-myopic-explore-gate",
+    for name in ("rlif", "agsa", "agsa-prior", "agsa-selective", "agsa-action-gate", "agsa-action-gate-mild", "agsa-soft-gate", "agsa-myopic-gate", "agsa-myopic-bootstrap-gate", "agsa-myopic-explore-gate", "agsa-selective-fp-gate",
                  "agsa-prior-oracle-gate", "agsa-selective-oracle-gate", "agsa-action-gate-oracle-gate", "rlif-extend", "rlif-our-sac", "rlif-no-prior", "dagger", "failure-prediction"):
         assert other.condition(name).resolved().cfg == hopper.condition(name).resolved().cfg, name
     b = other.condition("bcva").resolved().cfg.baselines
