@@ -34,7 +34,8 @@ critic rank *actions* as the judge does — the only part of a takeover signal a
 moves along the action, not the state. K actions around the proposed one (a + N(0, ``--probe-noise``), clipped to
 the action box, on their own stream so the figures above are unchanged) are scored by the judge's critic Q_J(s, a_k)
 (the rule's reference action is the same for all K, so Q_J alone orders them), by the gate's advantage
-Q_g(s, a_k, 1) - Q_g(s, a_k, 0) (an action gate; a gate that sees the state only scores every a_k alike) and by the
+Q_g(s, a_k, 1) - Q_g(s, a_k, 0) (an action gate; a gate that sees the state only scores every a_k alike; a
+failure-prediction gate by its classifier's logit p(s, a_k) - logit(threshold)) and by the
 learner's critic Q(s, a_k). Printed: the mean over states of the within-state Spearman correlation of the gate's
 advantage with -Q_J (1: it would rather take over the actions the judge values less), of the learner's critic with
 Q_J (1: what the learner was taught orders its actions as the judge does), and the share of states where the gate's
@@ -216,7 +217,14 @@ def summarise_probes(probes: list[dict[str, float]]) -> dict[str, float]:
 
 
 def gate_advantages(gate, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
-    """Q_g(s, a_k, 1) - Q_g(s, a_k, 0) for each row of ``actions``, with the head the gate decides by."""
+    """Q_g(s, a_k, 1) - Q_g(s, a_k, 0) for each row of ``actions``, with the head the gate decides by; for a
+    failure-prediction gate (a classifier of the participant's decisions) logit p(s, a_k) - logit(threshold).
+    Either way the gate takes over iff the score is positive."""
+    if hasattr(gate, "model") and hasattr(gate, "threshold"):  # FailurePredictionGate
+        x = torch.as_tensor(np.repeat(np.asarray(obs, np.float32)[None], len(actions), 0))
+        with torch.no_grad():
+            logit = gate.model(x, torch.as_tensor(actions, dtype=torch.float32)).numpy()
+        return logit - float(np.log(gate.threshold / (1.0 - gate.threshold)))
     x = np.stack([gate_input(obs, a, gate.options) for a in actions])
     with torch.no_grad():
         q = gate.q(torch.as_tensor(x, dtype=torch.float32))

@@ -189,3 +189,13 @@ def test_a_row_of_other_columns_is_not_appended_under_the_wrong_headers(tmp_path
     with pytest.raises(SystemExit, match="columns of another reading"):
         gvj.append_row(out, {"run": "c", "recall": 0.1, "probe_gate_rho": 0.2})
     assert list(csv.DictReader(out.open())) == [{"run": "a", "recall": "0.5"}, {"run": "b", "recall": "0.25"}]
+
+
+def test_a_failure_prediction_gates_score_decides_as_it_does():
+    from agsa.baselines.failure_prediction import FailurePredictionGate
+    gate = FailurePredictionGate(5, 3, (16, 16), threshold=0.3)
+    rng = np.random.default_rng(0)
+    obs, acts = rng.normal(size=5).astype(np.float32), rng.uniform(-1, 1, (64, 3)).astype(np.float32)
+    score = gvj.gate_advantages(gate, obs, acts)
+    assert [s > 0 for s in score] == [gate.decide(obs, a, 0).intervene for a in acts]
+    assert np.ptp(score) > 0  # it sees the action
