@@ -90,7 +90,9 @@ def main() -> int:
     if args.learner_from is not None:
         _, learner_trainer, learner_agents, _ = _restore(args.learner_from, protocol, env, args.seed)
         agents.policy = learner_agents.policy
-    critic = getattr(learner_trainer.learner, "rl", learner_trainer.learner).qf
+    # An imitation learner (DAgger, failure prediction, ...) has no critic: its figures are left empty.
+    critic = getattr(getattr(learner_trainer.learner, "rl", learner_trainer.learner), "qf", None)
+    score_gate = None if agents.gate is None else gate_scorer(agents.gate)
     human_gated = agents.gate is None
     asks, needed, q_l, q_h, chance, advantage, episode = [], [], [], [], [], [], []
     probes: list[dict[str, float]] = []
@@ -116,12 +118,10 @@ def main() -> int:
             probes.append(action_probe(
                 obs, a, args.action_probe, args.probe_noise, probe_rng, -1.0, 1.0,  # the MuJoCo tasks' action box
                 judge_q=lambda o, acts: participant.judgement.judge_expert.q_value(o, acts),
-                gate_adv=None if human_gated else lambda o, acts: gate_advantages(agents.gate, o, acts),
-                critic_q=lambda o, acts: critic_values(critic, o, acts)))
+                gate_adv=score_gate,
+                critic_q=None if critic is None else lambda o, acts: critic_values(critic, o, acts)))
         a_h = np.asarray(participant.act(ctx), np.float32)
-        with torch.no_grad():
-            x = torch.as_tensor(np.stack([obs, obs]), dtype=torch.float32)
-            q = critic(x, torch.as_tensor(np.stack([a, a_h]), dtype=torch.float32)).reshape(-1, 2).mean(0)
+        q = critic_values(critic, obs, np.stack([a, a_h])) if critic is not None else (float("nan"),) * 2
         q_l.append(float(q[0]))
         q_h.append(float(q[1]))
         for k in range(T if intervene else 1):
@@ -191,12 +191,13 @@ def spearman(x: np.ndarray, y: np.ndarray) -> float:
 
 def action_probe(obs, action, k, noise, rng, low, high, judge_q, gate_adv, critic_q) -> dict[str, float]:
     """At one state: k actions around ``action`` ranked by the judge's critic, the gate's advantage (None: a
-    human-gated run) and the learner's critic. Returns the within-state rank correlations (the gate's advantage
-    with -Q_J, the critic with Q_J) and whether the gate's decision (advantage > 0) differs among the k actions."""
+    human-gated run, or a gate the probe cannot score) and the learner's critic (None: an imitation learner).
+    Returns the within-state rank correlations (the gate's advantage with -Q_J, the critic with Q_J) and whether
+    the gate's decision (advantage > 0) differs among the k actions."""
     acts = np.clip(np.asarray(action, np.float32)[None] + noise * rng.standard_normal((k, len(action))), low, high)
     acts = acts.astype(np.float32)
     j = np.asarray(judge_q(obs, acts), np.float64)
-    out = {"critic_rho": spearman(np.asarray(critic_q(obs, acts), np.float64), j)}
+    out = {} if critic_q is None else {"critic_rho": spearman(np.asarray(critic_q(obs, acts), np.float64), j)}
     if gate_adv is not None:
         g = np.asarray(gate_adv(obs, acts), np.float64)
         out["gate_rho"] = spearman(g, -j)
@@ -214,6 +215,14 @@ def summarise_probes(probes: list[dict[str, float]]) -> dict[str, float]:
             if key != "gate_flips":
                 row[f"probe_{key}_undefined"] = float(np.mean(~np.isfinite(vals)))
     return row
+
+
+def gate_scorer(gate):
+    """``gate_advantages`` bound to a gate it can score (AGSA's value gate, failure prediction), else None (e.g.
+    EnsembleDAgger's variance gate)."""
+    if hasattr(gate, "q") or (hasattr(gate, "model") and hasattr(gate, "threshold")):
+        return lambda obs, actions: gate_advantages(gate, obs, actions)
+    return None
 
 
 def gate_advantages(gate, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:

@@ -28,10 +28,10 @@ SMALL = ["learner.hidden=[32,32]", "learner.critic_ensemble_size=2", "learner.ba
 """The reference protocol's settings shrunk so a run of a few hundred steps takes seconds."""
 
 
-def _simulate(out: Path, seed: int, participant: str = "hopper-medium-rlif") -> Path:
+def _simulate(out: Path, seed: int, participant: str = "hopper-medium-rlif", condition: str = "agsa-action-gate") -> Path:
     sets = [a for s in SMALL for a in ("--set", s)]
     subprocess.run([sys.executable, str(ROOT / "main.py"), "simulate", "--protocol", str(PROTOCOL),
-                    "--condition", "agsa-action-gate", "--participant", participant, "--env-steps", "200",
+                    "--condition", condition, "--participant", participant, "--env-steps", "200",
                     "--seed", str(seed), "--out", str(out), "--db", "none", "--no-progress", "--eval-every", "0",
                     "--test-episodes", "1", *sets], check=True, cwd=ROOT, capture_output=True)
     assert (out / "checkpoint.pt").exists()
@@ -199,3 +199,11 @@ def test_a_failure_prediction_gates_score_decides_as_it_does():
     score = gvj.gate_advantages(gate, obs, acts)
     assert [s > 0 for s in score] == [gate.decide(obs, a, 0).intervene for a in acts]
     assert np.ptp(score) > 0  # it sees the action
+
+
+def test_an_imitation_learners_run_is_read_without_a_critic(tmp_path, monkeypatch):
+    run = _simulate(tmp_path / "fp", seed=0, condition="failure-prediction")
+    row = _rows(monkeypatch, tmp_path / "rows.csv", run, "--action-probe", "8")
+    assert row["critic_q_learner"] == "nan" and "probe_critic_rho" not in row  # failure prediction imitates
+    assert -1.0 <= float(row["probe_gate_rho"]) <= 1.0  # its classifier is scored against the judge
+    assert 0.0 <= float(row["gate_ask_rate"]) <= 1.0
