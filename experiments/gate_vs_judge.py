@@ -150,7 +150,7 @@ def main() -> int:
         "gate_advantage_needed": float(np.mean(adv[need])) if need.any() else float("nan"),
         "gate_advantage_unneeded": float(np.mean(adv[~need])) if (~need).any() else float("nan"),
         "critic_q_learner": float(np.mean(q_l)), "critic_q_participant": float(np.mean(q_h)),
-        "critic_prefers_participant": float(np.mean(np.array(q_h) > np.array(q_l))),
+        "critic_prefers_participant": float(np.mean(np.array(q_h) > np.array(q_l))) if critic is not None else float("nan"),
     }
     if probes:
         row.update(summarise_probes(probes))

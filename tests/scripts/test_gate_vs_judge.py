@@ -204,6 +204,7 @@ def test_a_failure_prediction_gates_score_decides_as_it_does():
 def test_an_imitation_learners_run_is_read_without_a_critic(tmp_path, monkeypatch):
     run = _simulate(tmp_path / "fp", seed=0, condition="failure-prediction")
     row = _rows(monkeypatch, tmp_path / "rows.csv", run, "--action-probe", "8")
-    assert row["critic_q_learner"] == "nan" and "probe_critic_rho" not in row  # failure prediction imitates
+    assert row["critic_q_learner"] == row["critic_prefers_participant"] == "nan"  # failure prediction imitates
+    assert "probe_critic_rho" not in row
     assert -1.0 <= float(row["probe_gate_rho"]) <= 1.0  # its classifier is scored against the judge
     assert 0.0 <= float(row["gate_ask_rate"]) <= 1.0
