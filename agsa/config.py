@@ -353,6 +353,17 @@ class OptionsConfig:
     mean action there. Why: the participant judges the learner's action ("was this takeover needed" compares it
     with the expert's), and a gate that sees only s can learn only how often the learner is bad there (in
     RLIF's reference protocol its takeovers had precision 0.51 against a base rate of 0.41, BENCHMARKS.md)."""
+    gate_contrast_participant_action: bool = False
+    """Not in the paper (needs ``gate_sees_action``): at every takeover D_g gets a second row beside
+    (s_t, a_t^pi, 1) and the participant's answer: (s_t, a_t^h, 1), a_t^h the participant's own first action at
+    s_t, answered "not needed", with the same segment, next state and r_psi terms - once the gate takes over the
+    participant drives whatever the learner proposed, so only I(s_t) depends on the proposed action. Why: the gate's
+    labels sit at the learner's action only, one per state, and every learned gate orders a state's actions little
+    better than chance (within-state rank correlation with the judge 0.15-0.30, BENCHMARKS.md "Do the gates rank a
+    state's actions as the judge does?"); the pair says at the same state which action was the bad one, the contrast
+    RLIF's judge draws (a_l against a_ref) and PVP's +1/-1 draw. It assumes the participant would not call its own
+    action needed, as PVP's +1 does; on hopper-medium-rlif the judge calls 0.30 of the medium expert's samples
+    needed (docs/results/judge-mujoco/), so some of these rows are wrong."""
     gate_oracle: bool = False
     """Not in the paper, a diagnostic: the participant's own takeover decision (``wants_takeover``: on the
     MuJoCo reference participant its judge and its 95/5 coin, RLIF's rule) replaces Eq. 1 at every decision;
@@ -427,6 +438,11 @@ class OptionsConfig:
     """Not in the paper: episodes of the participant's reference expert (its judge, ``prior_policy()``) put
     into D_l at r = 0 before the run, as RLIF's reference pre-fills its buffer with expert trajectories
     (``dataset_dir``, reward 0); 0 = none (paper: the learner is never trained on human samples)."""
+
+    def __post_init__(self) -> None:
+        if self.gate_contrast_participant_action and not self.gate_sees_action:
+            raise ConfigError("options.gate_contrast_participant_action needs options.gate_sees_action: a gate that "
+                              "sees the state only cannot tell the participant's action from the learner's")
 
 
 @dataclass(frozen=True)

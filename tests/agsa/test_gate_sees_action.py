@@ -5,13 +5,14 @@ gate cannot."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 
 from agsa.buffers import Buffers, pad_segment
-from agsa.config import AGSAConfig, with_overrides
+from agsa.config import AGSAConfig, ConfigError, with_overrides
 from agsa.gating import ValueGate, ValueGateLearner, gate_input_dim
 from agsa.reward_model import RewardModel
-from tests.agsa.helpers import ChainEnv, FixedPolicy, build, small_config
+from tests.agsa.helpers import ChainEnv, FixedPolicy, ScriptedGate, build, small_config
 
 
 def test_d_g_holds_the_state_with_the_proposal_and_the_next_state_with_the_learners_mean_action():
@@ -69,3 +70,36 @@ def _decision_accuracy(sees_action: bool) -> float:
 def test_a_gate_that_sees_the_proposal_asks_for_the_bad_ones_and_a_state_only_gate_cannot():
     assert _decision_accuracy(sees_action=True) > 0.9
     assert _decision_accuracy(sees_action=False) < 0.65
+
+
+def _takeover_rows(contrast: bool):
+    env = ChainEnv(length=12, danger=(2,), seed=0)  # the takeover at cell 2 is needed, the one at cell 9 not
+    cfg = with_overrides(small_config(), {"options": {"gate_sees_action": True,
+                                                      "gate_contrast_participant_action": contrast}})
+    trainer, loop, _ = build(env, cfg, policy=FixedPolicy(0.5), gate=ScriptedGate({2, 9}))
+    while loop.stats.episodes_done < 2:  # the second episode: the first's last segment has been answered
+        loop.advance()
+    d_g = trainer.buffers.d_g.all()
+    taken = d_g.gate_actions == 1
+    return loop.stats.takeovers, d_g, np.flatnonzero(taken)
+
+
+def test_the_contrast_option_pairs_each_takeover_with_the_participants_own_action_answered_not_needed():
+    takeovers, d_g, rows = _takeover_rows(contrast=True)
+    assert takeovers >= 2 and len(rows) == 2 * takeovers
+    for real, twin in zip(rows[::2], rows[1::2], strict=True):
+        assert twin == real + 1
+        np.testing.assert_allclose(d_g.obs[twin, :-1], d_g.obs[real, :-1])  # the same state s_t
+        assert d_g.obs[real, -1] == 0.5 and d_g.obs[twin, -1] == 1.0  # the learner's proposal; the participant's action
+        assert d_g.eval_feedback[twin] == 0.0  # answered "not needed"
+        for key in ("next_obs", "seg_obs", "seg_actions", "seg_mask", "dones", "steps"):
+            np.testing.assert_array_equal(getattr(d_g, key)[twin], getattr(d_g, key)[real])
+    assert any(d_g.eval_feedback[r] == 1.0 for r in rows[::2])  # a takeover in the danger cells was judged needed
+    # Off (the default): one row per takeover, the proposal's.
+    takeovers, d_g, rows = _takeover_rows(contrast=False)
+    assert len(rows) == takeovers and np.all(d_g.obs[rows, -1] == 0.5)
+
+
+def test_the_contrast_option_needs_a_gate_that_sees_the_action():
+    with pytest.raises(ConfigError, match="needs options.gate_sees_action"):
+        with_overrides(AGSAConfig(), {"options": {"gate_contrast_participant_action": True}})

@@ -126,6 +126,10 @@ def test_the_reference_protocol_resolves_to_the_references_settings():
     assert (explore.options.epsilon_start, explore.options.epsilon_end) == (0.3, 0.3)
     assert (myopic.options.epsilon_start, myopic.options.epsilon_end) == (0.3, 0.05)
     assert replace(explore, options=replace(explore.options, epsilon_end=0.05)) == myopic
+    # agsa-myopic-contrast-gate is agsa-myopic-gate but for the participant's action contrasted in D_g.
+    contrast = proto.condition("agsa-myopic-contrast-gate").resolved().cfg
+    assert contrast.options.gate_contrast_participant_action and not myopic.options.gate_contrast_participant_action
+    assert replace(contrast, options=replace(contrast.options, gate_contrast_participant_action=False)) == myopic
     # agsa-selective-fp-gate: Table 2's failure-prediction gate on agsa-selective's learner path with RLIF's prior
     # data: the learner's settings and writes are those of agsa-selective-oracle-gate, which learned.
     fp = proto.condition("agsa-selective-fp-gate")
@@ -156,7 +160,7 @@ def test_the_other_reference_protocols_are_hoppers_but_for_the_environment_and_t
     # HalfCheetah never terminates: the two ablations of how a fall is stored are left out there.
     falls = {"rlif-terminal", "rlif-fall-penalty"} if env == "halfcheetah" else set()
     assert {c.name for c in other.model.conditions} == {c.name for c in hopper.model.conditions} - falls
-    for name in ("rlif", "agsa", "agsa-prior", "agsa-selective", "agsa-action-gate", "agsa-action-gate-mild", "agsa-soft-gate", "agsa-myopic-gate", "agsa-myopic-bootstrap-gate", "agsa-myopic-explore-gate", "agsa-selective-fp-gate",
+    for name in ("rlif", "agsa", "agsa-prior", "agsa-selective", "agsa-action-gate", "agsa-action-gate-mild", "agsa-soft-gate", "agsa-myopic-gate", "agsa-myopic-bootstrap-gate", "agsa-myopic-explore-gate", "agsa-myopic-contrast-gate", "agsa-selective-fp-gate",
                  "agsa-prior-oracle-gate", "agsa-selective-oracle-gate", "agsa-action-gate-oracle-gate", "rlif-extend", "rlif-our-sac", "rlif-no-prior", "dagger", "failure-prediction"):
         assert other.condition(name).resolved().cfg == hopper.condition(name).resolved().cfg, name
     b = other.condition("bcva").resolved().cfg.baselines
