@@ -47,6 +47,8 @@ from agsa.participants.judgement import Judgement, ValueJudgement, make_judgemen
 
 MUJOCO_PROFILES_FILE = Path(__file__).with_name("mujoco_profiles.toml")
 EXPERTS_DIR = Path(__file__).with_name("experts")
+BLIND_SPOT_SEED = 0
+"""Seed of the blind-spot participant's fixed direction v (the same for every run and profile of an action size)."""
 
 
 @dataclass(frozen=True)
@@ -73,6 +75,12 @@ class MujocoProfile:
     """Q^pi(s, a^h) must exceed Q^pi(s, a^pi) by more than this for 'needed' (0 = the paper's comparison)."""
     fatigue_per_1k_steps: float = 0.0
     """Linear fatigue per 1000 environment steps: added to noise and lapse, subtracted from accuracy."""
+    lapse_pattern: Literal["random", "blind-spot"] = "random"
+    """Human-gated: how takeovers are missed beyond ``monitoring_lapse``'s coin. ``random``: only by that coin
+    (independent of what the learner does). ``blind-spot``: also, always, when the learner's action errs to one
+    side of the judge's mean action, (a_l - a_J(s)) . v > 0 for a fixed unit vector v (``BLIND_SPOT_SEED``): about
+    half of the needed takeovers, missed as a function of (s, a) that a learner can find. Not a human model; a
+    control for "does it matter how a gate's misses fall?" (BENCHMARKS.md, the failure-prediction gate)."""
     act: Literal["mean", "sample"] = "mean"
     """How the expert acts: its mean action tanh(mu(s)), or a sample of its policy (RLIF's reference:
     ``intervene_policy(observation, deterministic=False)``)."""
@@ -89,6 +97,9 @@ class MujocoProfile:
             raise ConfigError(f"profile '{self.name}': reaction_delay, action_noise and value_margin must be >= 0")
         if self.act not in ("mean", "sample"):
             raise ConfigError(f"profile '{self.name}': act must be 'mean' or 'sample', got {self.act!r}")
+        if self.lapse_pattern not in ("random", "blind-spot"):
+            raise ConfigError(f"profile '{self.name}': lapse_pattern must be 'random' or 'blind-spot', "
+                              f"got {self.lapse_pattern!r}")
 
     @property
     def expert_path(self) -> Path:
@@ -184,6 +195,20 @@ class MujocoParticipant(ImperfectParticipant):
     def load_expert(self, name: str) -> Expert:
         """An expert file by name (a fixed judge), under agsa/participants/experts/ unless absolute."""
         return self._load(name)
+
+    def wants_takeover(self, ctx: DriveContext) -> bool:
+        """The base rule (lapse coin, then the judgement's decision), after the profile's blind spot if it has one."""
+        if self.profile.lapse_pattern == "blind-spot" and self.in_blind_spot(ctx.obs, ctx.agent_action):
+            return False
+        return super().wants_takeover(ctx)
+
+    def in_blind_spot(self, obs: np.ndarray, agent_action: np.ndarray) -> bool:
+        """(a_l - a_J(s)) . v > 0: the learner's action errs to the side of the judge's mean action this
+        participant never takes over on (``lapse_pattern = "blind-spot"``)."""
+        judge = getattr(self.judgement, "judge_expert", self.expert)
+        a = np.asarray(agent_action, np.float32).reshape(-1)
+        v = np.random.default_rng(BLIND_SPOT_SEED).normal(size=a.shape[0])
+        return float(np.dot(a - judge.action(obs), v / np.linalg.norm(v))) > 0.0
 
     # -- ground truth ---------------------------------------------------------------------
     def value_gap(self, obs: np.ndarray, agent_action: np.ndarray) -> float:

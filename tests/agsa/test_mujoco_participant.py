@@ -7,7 +7,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from agsa.config import EnvConfig, MapBlock
+from agsa.config import ConfigError, EnvConfig, MapBlock
 from agsa.evaluation import evaluate_participant
 from agsa.participants.base import DriveContext, Segment
 from agsa.participants.mujoco import EXPERTS_DIR, MujocoParticipant, load_expert, load_mujoco_profiles
@@ -159,3 +159,27 @@ def test_shipped_expert_scores_in_its_band(family, level):
     env.close()
     lo, hi = BANDS[family][level]
     assert lo <= env.normalized_score(summary.episodic_return) <= hi
+
+
+def test_a_blind_spot_participant_never_takes_over_when_the_learner_errs_to_one_side():
+    p = make_participant("hopper-medium-rlif,lapse_pattern=blind-spot", seed=0)
+    plain = make_participant("hopper-medium-rlif", seed=0)
+    env = MujocoEnv(HOPPER, seed=0)
+    obs = env.reset(0)
+    env.close()
+    judge = p.judgement.judge_expert
+    a_j = judge.action(obs)
+    v = np.random.default_rng(0).normal(size=a_j.shape[0])
+    v /= np.linalg.norm(v)
+    for step, delta in enumerate((0.3, 0.6, 0.9)):
+        worse = np.clip(a_j + delta * v, -1, 1).astype(np.float32)  # errs to the blind side
+        assert p.in_blind_spot(obs, worse) and not p.in_blind_spot(obs, np.clip(a_j - delta * v, -1, 1))
+        ctx = DriveContext(env=env, obs=obs, agent_action=worse, env_step=step)
+        assert not any(p.wants_takeover(replace(ctx, env_step=100 * step + k)) for k in range(20))
+    # Outside the blind spot it decides as the plain profile does (the same streams); the verdict is not touched.
+    other = np.clip(a_j - 0.9 * v, -1, 1).astype(np.float32)
+    ctxs = [DriveContext(env=env, obs=obs, agent_action=other, env_step=k) for k in range(40)]
+    assert [p.wants_takeover(c) for c in ctxs] == [plain.wants_takeover(c) for c in ctxs]
+    assert p.judgement.judge(ctxs[0]).needed == plain.judgement.judge(ctxs[0]).needed
+    with pytest.raises(ConfigError, match="lapse_pattern"):
+        make_participant("hopper-medium-rlif,lapse_pattern=sometimes", seed=0)
