@@ -78,8 +78,10 @@ class MujocoProfile:
     lapse_pattern: Literal["random", "blind-spot"] = "random"
     """Human-gated: how takeovers are missed beyond ``monitoring_lapse``'s coin. ``random``: only by that coin
     (independent of what the learner does). ``blind-spot``: also, always, when the learner's action errs to one
-    side of the judge's mean action, (a_l - a_J(s)) . v > 0 for a fixed unit vector v (``BLIND_SPOT_SEED``): about
-    half of the needed takeovers, missed as a function of (s, a) that a learner can find. Not a human model; a
+    side of the judge's mean action, (a_l - a_J(s)) . v > 0 for a fixed unit vector v (``BLIND_SPOT_SEED``): half
+    the directions an action can err in (the share of needed takeovers it removes is not measured), missed as a
+    function of (s, a) that a learner can find. Also what ``wants_takeover`` tells a failure-prediction gate or the
+    ``gate_oracle`` option; the verdict I(s_t) is untouched. Not a human model; a
     control for "does it matter how a gate's misses fall?" (BENCHMARKS.md, the failure-prediction gate)."""
     act: Literal["mean", "sample"] = "mean"
     """How the expert acts: its mean action tanh(mu(s)), or a sample of its policy (RLIF's reference:
