@@ -153,10 +153,15 @@ class ValueGate:
         return max(0.0, float(np.quantile(np.fromiter(self._recent, float), 1.0 - b)))
 
     @torch.no_grad()
+    def q_batch(self, inputs: np.ndarray) -> np.ndarray:
+        """(Q_g(x, 0), Q_g(x, 1)) for each row of ``inputs`` (gate inputs, ``gate_input``), shape (n, 2)."""
+        q = self.q(torch.as_tensor(np.asarray(inputs, np.float32).reshape(len(inputs), -1)))
+        if q.dim() == 3:  # bootstrapped heads (n, K, 2): the drawn head decides
+            q = q[:, self.head]
+        return q.numpy()
+
     def q_values(self, obs: np.ndarray) -> tuple[float, float]:
-        q = self.q(torch.as_tensor(obs, dtype=torch.float32).reshape(1, -1))[0]
-        if q.dim() == 2:  # bootstrapped heads (K, 2): the drawn head decides
-            q = q[self.head]
+        q = self.q_batch(np.asarray(obs, np.float32).reshape(1, -1))[0]
         return float(q[0]), float(q[1])
 
     def _draw_head(self) -> None:

@@ -474,10 +474,8 @@ class InteractionLoop:
         seg = tk.segment
         # Human-gated segments last as long as the participant wants (often > T) and no gate learns from them.
         if not self.condition.human_gated:
-            self.buffers.d_g.append(
-                obs=gate_input(tk.start_obs, tk.agent_action, self.cfg.options),
+            row = dict(
                 gate_actions=1,
-                eval_feedback=float(tk.evaluation or 0),
                 **_segment_fields(seg.obs_array(), seg.act_array(), self.T),
                 next_obs=self._gate_next(tk.end_obs),
                 dones=float(tk.terminated),
@@ -485,18 +483,12 @@ class InteractionLoop:
                 steps=float(tk.alert_steps + len(seg)),
                 failures=0.0,
             )
+            self.buffers.d_g.append(obs=gate_input(tk.start_obs, tk.agent_action, self.cfg.options),
+                                    eval_feedback=float(tk.evaluation or 0), **row)
             if self.cfg.options.gate_contrast_participant_action and tk.alert_steps == 0 and len(seg):
                 # Option: the participant's own first action at s_t, taken over and "not needed" (config.py says why).
-                self.buffers.d_g.append(
-                    obs=gate_input(tk.start_obs, seg.act_array()[0], self.cfg.options),
-                    gate_actions=1,
-                    eval_feedback=0.0,
-                    **_segment_fields(seg.obs_array(), seg.act_array(), self.T),
-                    next_obs=self._gate_next(tk.end_obs),
-                    dones=float(tk.terminated),
-                    steps=float(len(seg)),
-                    failures=0.0,
-                )
+                self.buffers.d_g.append(obs=gate_input(tk.start_obs, seg.act_array()[0], self.cfg.options),
+                                        eval_feedback=0.0, **row)
         if preference is not None and self._previous_segment is not None:
             prev = self._previous_segment
             o, a, m = pad_segment(seg.obs_array(), seg.act_array(), self.T)

@@ -218,28 +218,18 @@ def summarise_probes(probes: list[dict[str, float]]) -> dict[str, float]:
 
 
 def gate_scorer(gate):
-    """``gate_advantages`` bound to a gate it can score (AGSA's value gate, failure prediction), else None (e.g.
+    """The gate's score for K actions at one state, positive iff it would take over: AGSA's value gate
+    Q_g(s, a_k, 1) - Q_g(s, a_k, 0) with the head it decides by, a failure-prediction gate (a classifier of the
+    participant's decisions) logit p(s, a_k) - logit(threshold); None for a gate it cannot score (e.g.
     EnsembleDAgger's variance gate)."""
-    if hasattr(gate, "q") or (hasattr(gate, "model") and hasattr(gate, "threshold")):
-        return lambda obs, actions: gate_advantages(gate, obs, actions)
+    if hasattr(gate, "q_batch"):
+        def value_gate(obs, actions):
+            q = gate.q_batch(np.stack([gate_input(obs, a, gate.options) for a in actions]))
+            return q[:, 1] - q[:, 0]
+        return value_gate
+    if hasattr(gate, "logits"):
+        return lambda obs, actions: gate.logits(obs, actions) - float(np.log(gate.threshold / (1.0 - gate.threshold)))
     return None
-
-
-def gate_advantages(gate, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
-    """Q_g(s, a_k, 1) - Q_g(s, a_k, 0) for each row of ``actions``, with the head the gate decides by; for a
-    failure-prediction gate (a classifier of the participant's decisions) logit p(s, a_k) - logit(threshold).
-    Either way the gate takes over iff the score is positive."""
-    if hasattr(gate, "model") and hasattr(gate, "threshold"):  # FailurePredictionGate
-        x = torch.as_tensor(np.repeat(np.asarray(obs, np.float32)[None], len(actions), 0))
-        with torch.no_grad():
-            logit = gate.model(x, torch.as_tensor(actions, dtype=torch.float32)).numpy()
-        return logit - float(np.log(gate.threshold / (1.0 - gate.threshold)))
-    x = np.stack([gate_input(obs, a, gate.options) for a in actions])
-    with torch.no_grad():
-        q = gate.q(torch.as_tensor(x, dtype=torch.float32))
-    if q.dim() == 3:  # bootstrapped heads (K, heads, 2)
-        q = q[:, gate.head]
-    return (q[:, 1] - q[:, 0]).numpy()
 
 
 def critic_values(critic, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:

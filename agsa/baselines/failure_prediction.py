@@ -48,8 +48,13 @@ class FailurePredictionGate:
         self.threshold = float(threshold)
 
     @torch.no_grad()
+    def logits(self, obs: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        """logit p(takeover | s, a) for each row of ``actions`` (n, act_dim) at one state."""
+        a = torch.as_tensor(np.asarray(actions, np.float32).reshape(len(actions), -1))
+        return self.model(as_batch(obs).expand(len(a), -1), a).numpy()
+
     def probability(self, obs: np.ndarray, agent_action: np.ndarray) -> float:
-        return float(torch.sigmoid(self.model(as_batch(obs), as_batch(agent_action)))[0])
+        return float(1.0 / (1.0 + np.exp(-self.logits(obs, np.asarray(agent_action)[None])[0])))
 
     def decide(self, obs: np.ndarray, agent_action: np.ndarray, env_step: int) -> GateDecision:
         p = self.probability(obs, agent_action)

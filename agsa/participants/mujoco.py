@@ -188,6 +188,8 @@ class MujocoParticipant(ImperfectParticipant):
         if settings["name"] == "value":
             settings.setdefault("margin", profile.value_margin)  # the paper-text rule's setting, top level
         self.judgement: Judgement = make_judgement(settings, self, "mujoco", where=f"profile '{profile.name}': ")
+        self._blind_direction: np.ndarray | None = None
+        """The blind-spot participant's fixed direction v (``lapse_pattern``), configuration, not state."""
 
     @property
     def judge_rng(self) -> np.random.Generator:
@@ -209,8 +211,10 @@ class MujocoParticipant(ImperfectParticipant):
         participant never takes over on (``lapse_pattern = "blind-spot"``)."""
         judge = getattr(self.judgement, "judge_expert", self.expert)
         a = np.asarray(agent_action, np.float32).reshape(-1)
-        v = np.random.default_rng(BLIND_SPOT_SEED).normal(size=a.shape[0])
-        return float(np.dot(a - judge.action(obs), v / np.linalg.norm(v))) > 0.0
+        if self._blind_direction is None:  # drawn once, at the first decision (the action size is known there)
+            v = np.random.default_rng(BLIND_SPOT_SEED).normal(size=a.shape[0])
+            self._blind_direction = v / np.linalg.norm(v)
+        return float(np.dot(a - judge.action(obs), self._blind_direction)) > 0.0
 
     # -- ground truth ---------------------------------------------------------------------
     def value_gap(self, obs: np.ndarray, agent_action: np.ndarray) -> float:

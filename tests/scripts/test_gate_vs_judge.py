@@ -196,7 +196,7 @@ def test_a_failure_prediction_gates_score_decides_as_it_does():
     gate = FailurePredictionGate(5, 3, (16, 16), threshold=0.3)
     rng = np.random.default_rng(0)
     obs, acts = rng.normal(size=5).astype(np.float32), rng.uniform(-1, 1, (64, 3)).astype(np.float32)
-    score = gvj.gate_advantages(gate, obs, acts)
+    score = gvj.gate_scorer(gate)(obs, acts)
     assert [s > 0 for s in score] == [gate.decide(obs, a, 0).intervene for a in acts]
     assert np.ptp(score) > 0  # it sees the action
 
