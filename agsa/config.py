@@ -370,6 +370,13 @@ class OptionsConfig:
     Q_g still trains on D_g and its tendency is still logged, and everything after the decision (D_l's
     writes, the questions, D_g, r_psi) is AGSA's. Why: it separates *which* actions a trained gate takes over
     from the rest of AGSA's path (BENCHMARKS.md, "Is the gate's recall what stops AGSA's learner?")."""
+    gate_oracle_until: int = 0
+    """Not in the paper, a diagnostic: ``gate_oracle`` for the env steps before this one, the gate's own Eq. 1
+    from it on (a hand-over); 0 = off. Why: with the participant's decisions AGSA's learner path learns
+    (agsa-selective-oracle-gate, 95.9 at 50K) and with a learned gate it does not, though that gate's precision
+    and recall at the end are ones that random lapses show to be enough; handing a learner that already walks
+    to the gate, trained all along on the same data, separates "the gate cannot start the learning" from "its
+    decisions undo a learner that walks" (BENCHMARKS.md, "The hand-over")."""
     gate_temperature: float = 0.0
     """Not in the paper (its pi_g is deterministic, Eq. 1): with tau > 0 the gate takes over with probability
     sigmoid((Q_g(s,1) - Q_g(s,0) - threshold) / tau) instead of iff the difference is positive; 0 = Eq. 1.
@@ -440,6 +447,11 @@ class OptionsConfig:
     (``dataset_dir``, reward 0); 0 = none (paper: the learner is never trained on human samples)."""
 
     def __post_init__(self) -> None:
+        if self.gate_oracle_until < 0:
+            raise ConfigError(f"options.gate_oracle_until must be >= 0 (0 = off), got {self.gate_oracle_until}")
+        if self.gate_oracle and self.gate_oracle_until:
+            raise ConfigError("options.gate_oracle and options.gate_oracle_until exclude each other: gate_oracle "
+                              "hands every decision to the participant, gate_oracle_until only those before a step")
         if self.gate_contrast_participant_action and not self.gate_sees_action:
             raise ConfigError("options.gate_contrast_participant_action needs options.gate_sees_action: a gate that "
                               "sees the state only cannot tell the participant's action from the learner's")

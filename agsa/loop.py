@@ -351,7 +351,7 @@ class InteractionLoop:
                 label = float(self.participant.wants_takeover(ctx))
                 self.buffers.d_t.append(obs=s_t, actions=a_pi, labels=label)
             decision = self.agents.gate.decide(s_t, a_pi, self.stats.env_steps)
-            if self.cfg.options.gate_oracle:  # diagnostic option: the participant decides, the gate is logged
+            if self._oracle_decides():  # diagnostic option: the participant decides, the gate is logged
                 wants = not self._cooling_down() and bool(self.participant.wants_takeover(ctx))
                 decision = GateDecision(wants, decision.tendency, decision.q0, decision.q1)
         self.last_decision = decision
@@ -461,6 +461,12 @@ class InteractionLoop:
         if not self.previous_intervene:
             return False
         return self.cfg.intervention.cooldown or not self.condition.human_gated
+
+    def _oracle_decides(self) -> bool:
+        """Diagnostic options ``gate_oracle`` (always) and ``gate_oracle_until`` (before that env step): the
+        participant's own takeover decision stands in for the gate's Eq. 1."""
+        opts = self.cfg.options
+        return opts.gate_oracle or self.stats.env_steps < opts.gate_oracle_until
 
     def _participant_takes_over(self, ctx: DriveContext) -> bool:
         """Human-gated: the participant's own decision, or the condition's rule (BC: always)."""

@@ -13,6 +13,7 @@ import pytest
 
 from agsa.conditions import Condition, get_condition
 from agsa.config import EnvConfig, MapBlock, with_overrides
+from agsa.errors import ConfigError
 from agsa.loop import StepRecord
 from agsa.participants.base import DriveContext
 from agsa.participants.judgement import RLIFReferenceJudgement
@@ -75,6 +76,23 @@ def test_the_oracle_gate_takes_over_where_the_participant_would_and_keeps_agsas_
     while loop.stats.episodes_done < 1:
         loop.advance()
     assert loop.stats.takeovers == 0
+
+
+def test_the_hand_over_leaves_the_decisions_to_the_gate_from_its_step_on():
+    env = ChainEnv(length=14, danger=tuple(range(4, 11)), seed=0)  # the participant wants control on 4..10
+    never = ScriptedGate(set())
+    cfg = with_overrides(small_config(), {"options": {"gate_oracle_until": 5}})
+    _, loop, _ = build(env, cfg, policy=FixedPolicy(0.5), gate=never)
+    events: list = []
+    while loop.stats.episodes_done < 1:
+        events += loop.advance()
+    ctl = "".join("h" if e.controller == "human" else "a" for e in events if isinstance(e, StepRecord))
+    # The decision at step 4 is the participant's (4 < 5); from step 9 on the gate's, which never asks.
+    assert ctl == "aaaa" + "hhhh" + "aaaaa" and loop.stats.takeovers == 1
+    with pytest.raises(ConfigError, match="gate_oracle_until must be >= 0"):
+        with_overrides(small_config(), {"options": {"gate_oracle_until": -1}})
+    with pytest.raises(ConfigError, match="exclude each other"):
+        with_overrides(small_config(), {"options": {"gate_oracle": True, "gate_oracle_until": 100}})
 
 
 def fall_buffer(handling: str):
@@ -262,7 +280,6 @@ def test_prior_data_fills_d_l_with_the_judges_episodes_at_reward_0():
 
 def test_prior_data_needs_a_participant_with_a_reference_expert():
     from agsa.buffers import Buffers
-    from agsa.errors import ConfigError
     from tests.agsa.toy import ChainParticipant
 
     env = ChainEnv()
