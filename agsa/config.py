@@ -377,6 +377,14 @@ class OptionsConfig:
     and recall at the end are ones that random lapses show to be enough; handing a learner that already walks
     to the gate, trained all along on the same data, separates "the gate cannot start the learning" from "its
     decisions undo a learner that walks" (BENCHMARKS.md, "The hand-over")."""
+    log_decision_truth: bool = False
+    """Not in the paper, a diagnostic: at every agent step where a takeover was allowed, the participant's ground
+    truth of "needed" for the proposed action (``true_evaluation``) beside the decision taken, as the window
+    figures ``window_decision_recall`` (share of the needed proposals taken over) and ``window_decision_precision``
+    (share of the takeovers needed) of train_log.csv. Simulated participants only. Where the decision itself did
+    not ask the judge (a learned gate), the judge's reference action is drawn for it, so the run is not draw for
+    draw the one without this option. Why: the gates' precision and recall were read offline at checkpoints
+    (experiments/gate_vs_judge.py); the hand-over and the blind-spot control need them over the run."""
     gate_temperature: float = 0.0
     """Not in the paper (its pi_g is deterministic, Eq. 1): with tau > 0 the gate takes over with probability
     sigmoid((Q_g(s,1) - Q_g(s,0) - threshold) / tau) instead of iff the difference is positive; 0 = Eq. 1.

@@ -18,7 +18,10 @@ Window figures:
 - ``agent_failures``: agent-controlled steps with a crash or leaving the road;
 - ``gate_gap_mean`` / ``gate_gap_std`` / ``gate_gap_positive``: Q_g(s,1) - Q_g(s,0) over the agent
   steps (mean, std, share > 0);
-- ``truth_reasons``: which of the judge's rules fired at the window's takeovers (JSON counts).
+- ``truth_reasons``: which of the judge's rules fired at the window's takeovers (JSON counts);
+- ``window_decision_recall`` / ``window_decision_precision`` (option ``log_decision_truth``, simulated
+  participants): of the agent steps where a takeover was allowed, the share of those whose proposal the
+  participant's ground truth calls needed that were taken over, and the share of takeovers that were needed.
 """
 
 from __future__ import annotations
@@ -31,7 +34,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from agsa.events import EpisodeEnded, EpisodeStarted, Event, SegmentFinished, StepRecord, TakeoverRequested
+from agsa.events import (
+    DecisionJudged,
+    EpisodeEnded,
+    EpisodeStarted,
+    Event,
+    SegmentFinished,
+    StepRecord,
+    TakeoverRequested,
+)
 
 WINDOW_FIELDS = [
     "window_attention_rate",
@@ -48,6 +59,8 @@ WINDOW_FIELDS = [
     "gate_gap_positive",
     "mean_gate_tendency",
     "truth_reasons",
+    "window_decision_recall",
+    "window_decision_precision",
 ]
 
 TAKEOVER_FIELDS = ["segment", "start_step", "length", "evaluation", "evaluation_truth", "truth_reasons", "preference"]
@@ -72,6 +85,9 @@ class _Window:
     gaps: list[float] = field(default_factory=list)
     tendency_sum: float = 0.0
     reasons: Counter[str] = field(default_factory=Counter)
+    judged_needed: int = 0
+    judged_taken: int = 0
+    judged_both: int = 0
 
 
 class RunDiagnostics:
@@ -109,6 +125,10 @@ class RunDiagnostics:
                     w.gaps.append(gap)
                     w.tendency_sum += e.gate_tendency
             self._last_rc = e.route_completion
+        elif isinstance(e, DecisionJudged):
+            w.judged_needed += int(e.needed)
+            w.judged_taken += int(e.took_over)
+            w.judged_both += int(e.needed and e.took_over)
         elif isinstance(e, TakeoverRequested):
             w.takeovers += 1
             self._end_stretch()
@@ -161,6 +181,8 @@ class RunDiagnostics:
             "gate_gap_positive": _ratio(sum(g > 0 for g in gaps), len(gaps)),
             "mean_gate_tendency": _ratio(w.tendency_sum, len(gaps)),
             "truth_reasons": json.dumps(dict(sorted(w.reasons.items()))) if w.reasons else "",
+            "window_decision_recall": _ratio(w.judged_both, w.judged_needed),
+            "window_decision_precision": _ratio(w.judged_both, w.judged_taken),
         }
         self._w = _Window()
         return {k: (round(v, 5) if isinstance(v, float) and v == v else ("" if isinstance(v, float) else v))

@@ -91,6 +91,18 @@ class SegmentFinished:
 
 
 @dataclass(frozen=True)
+class DecisionJudged:
+    """A takeover decision beside the ground truth of "needed" for the proposed action (simulated participants,
+    diagnostic option ``options.log_decision_truth``): one per agent step at which a takeover was allowed."""
+
+    env_step: int
+    took_over: bool
+    """The decision taken (the gate's, or the participant's in a human-gated condition)."""
+    needed: bool
+    """The participant's judgement of the learner's proposal before its errors (``true_evaluation``)."""
+
+
+@dataclass(frozen=True)
 class EpisodeEnded:
     episode: int
     map_seed: int | None
@@ -104,4 +116,5 @@ class EpisodeEnded:
     takeovers: int
 
 
-Event = EpisodeStarted | StepRecord | TakeoverRequested | TakeoverWithdrawn | SegmentFinished | EpisodeEnded
+Event = (EpisodeStarted | StepRecord | TakeoverRequested | TakeoverWithdrawn | SegmentFinished | EpisodeEnded
+         | DecisionJudged)

@@ -71,6 +71,7 @@ from agsa.buffers import Buffers, pad_segment
 from agsa.conditions import Condition, get_condition
 from agsa.config import AGSAConfig
 from agsa.events import (
+    DecisionJudged,
     EpisodeEnded,
     EpisodeStarted,
     Event,
@@ -355,6 +356,10 @@ class InteractionLoop:
                 wants = not self._cooling_down() and bool(self.participant.wants_takeover(ctx))
                 decision = GateDecision(wants, decision.tendency, decision.q0, decision.q1)
         self.last_decision = decision
+        if self.cfg.options.log_decision_truth and not self._cooling_down():
+            truth = self.participant.true_evaluation(ctx)  # diagnostic (options.log_decision_truth)
+            if truth is not None:
+                events.append(DecisionJudged(self.stats.env_steps, bool(decision.intervene), bool(truth.needed)))
         # Line 4: Q_g(s_t,1) > Q_g(s_t,0) and not previous_intervene
         if decision.intervene and not self._cooling_down():
             tk = _Takeover(start_obs=s_t, start_step=self.stats.env_steps, agent_action=a_pi)

@@ -244,8 +244,14 @@ def run_simulation(
 
     run = spec.run
     # Written row by row (flushed) so a long run can be watched while it trains.
-    log_fh = (out / "train_log.csv").open("a" if spec.resume else "w", newline="")
-    log_writer = csv.DictWriter(log_fh, fieldnames=TRAIN_LOG_FIELDS, restval="")
+    log_path = out / "train_log.csv"
+    fields = TRAIN_LOG_FIELDS
+    if spec.resume and log_path.exists() and log_path.stat().st_size:
+        # A run resumed by a newer version keeps its file's columns (a figure added since is left out).
+        with log_path.open(newline="") as fh:
+            fields = next(csv.reader(fh))
+    log_fh = log_path.open("a" if spec.resume else "w", newline="")
+    log_writer = csv.DictWriter(log_fh, fieldnames=fields, restval="", extrasaction="ignore")
     if log_fh.tell() == 0:
         log_writer.writeheader()
     if spec.resume is None and (out / "takeovers.csv").exists():

@@ -318,3 +318,35 @@ def test_rlif_bootstraps_through_a_takeover_but_a_penalised_fall_stays_terminal(
     rewards, dones = batch[2].numpy(), batch[4].numpy()
     assert set(dones[rewards == -1].tolist()) == {0.0, 1.0}  # both kinds of -1 are sampled, each as stored
     assert dones[rewards == 0].max() == 0.0
+
+
+def test_decision_truth_logs_each_allowed_decision_beside_the_ground_truth():
+    from agsa.diagnostics import RunDiagnostics
+    from agsa.events import DecisionJudged
+
+    env = ChainEnv(length=14, danger=tuple(range(4, 11)), seed=0)  # needed at cells 4..10
+    cfg = with_overrides(small_config(), {"options": {"log_decision_truth": True}})
+    _, loop, _ = build(env, cfg, policy=FixedPolicy(0.5), gate=ScriptedGate({2, 9}))
+    events: list = []
+    while loop.stats.episodes_done < 1:
+        events += loop.advance()
+    judged = [(e.env_step, e.took_over, e.needed) for e in events if isinstance(e, DecisionJudged)]
+    # Takeovers at 2 (not needed; cells 2..5) and 9 (needed; 9..12); 6 and 13 are the steps after one (no
+    # decision allowed), 3..5 and 10..12 the participant's.
+    assert judged == [(0, False, False), (1, False, False), (2, True, False), (7, False, True), (8, False, True),
+                      (9, True, True)]
+    diag = RunDiagnostics()
+    for e in events:
+        diag.on_event(e)
+    row = diag.row(loop.stats)
+    assert row["window_decision_recall"] == round(1 / 3, 5) and row["window_decision_precision"] == 0.5
+    # Off (the default): no such events, the figures empty.
+    _, loop, _ = build(env, small_config(), policy=FixedPolicy(0.5), gate=ScriptedGate({2, 9}))
+    events = []
+    while loop.stats.episodes_done < 1:
+        events += loop.advance()
+    assert not any(isinstance(e, DecisionJudged) for e in events)
+    diag = RunDiagnostics()
+    for e in events:
+        diag.on_event(e)
+    assert diag.row(loop.stats)["window_decision_recall"] == ""

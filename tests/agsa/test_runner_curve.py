@@ -178,3 +178,21 @@ def test_a_final_checkpoint_written_mid_episode_cannot_be_extended(tmp_path: Pat
     _run(out, 3 * (LENGTH - 1) + 4)
     with pytest.raises(UserError, match="final checkpoint of a finished run"):
         _run(tmp_path / "longer", 6 * (LENGTH - 1), resume=out / "checkpoint.pt")
+
+
+def test_a_resumed_run_keeps_its_train_log_columns(tmp_path: Path, monkeypatch) -> None:
+    """A run resumed by a version that logs more figures appends rows under the file's own header."""
+    import agsa.runner as runner
+
+    monkeypatch.setattr(runner, "TRAIN_LOG_EVERY", 5)
+    out = tmp_path / "run"
+    _run(out, 3 * (LENGTH - 1))
+    path = out / "train_log.csv"
+    rows = list(csv.reader(path.open(newline="")))
+    keep = [i for i, f in enumerate(rows[0]) if not f.startswith("window_decision")]  # as an older version wrote it
+    with path.open("w", newline="") as fh:
+        csv.writer(fh).writerows([[r[i] for i in keep] for r in rows])
+    _run(out, 6 * (LENGTH - 1), resume=out / "checkpoint.pt")
+    again = list(csv.reader(path.open(newline="")))
+    assert again[0] == [rows[0][i] for i in keep] and len(again) > len(rows)
+    assert all(len(r) == len(keep) for r in again)
