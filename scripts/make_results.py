@@ -85,6 +85,9 @@ class Column:
     """A column shown in parentheses after the value, with 3 decimals."""
     paper: str = ""
     """The field of the paper's table shown beside the value."""
+    integers_as_stored: bool = False
+    """A whole number stored without a decimal point (a seed, a step, a count) shown as stored, not rounded to
+    ``digits`` decimals; the columns of a headline without [[columns]] (one ``digits`` for every column)."""
 
 
 @dataclass(frozen=True)
@@ -217,6 +220,8 @@ def cell(row: dict[str, str], c: Column, paper: dict[str, dict[str, str]], paper
     x = _number(text)
     if c.steps and x is not None:
         out = fmt_steps(x)
+    elif c.integers_as_stored and x is not None and text.strip().lstrip("-").isdigit():
+        out = text.strip()
     elif c.digits is not None and x is not None:
         out = f"{x:.{c.digits}f}"
     elif c.digits is not None and text.strip().lower() in ("", "nan"):
@@ -239,7 +244,7 @@ def render_entry(root: Path, folder: Path) -> tuple[Headline, list[str]]:
     where = folder.relative_to(root).as_posix()
     h = load_headline(folder, where)
     header, rows = read_table(folder, h, where)
-    cols = h.columns or tuple(Column(key=k, digits=h.digits) for k in header)
+    cols = h.columns or tuple(Column(key=k, digits=h.digits, integers_as_stored=True) for k in header)
     paper = paper_numbers(h, where)
     paper_key = h.paper_key or (header[0] if header else "")
     link = f"[{where}/]({where}/)"

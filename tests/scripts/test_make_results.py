@@ -92,9 +92,9 @@ def test_a_missing_std_column_and_an_unknown_key_fail_too(tmp_path: Path) -> Non
 
 def test_new_folders_are_picked_up_in_section_order_and_others_stay_off(tmp_path: Path) -> None:
     _folder(tmp_path, "perf-x", """
-        commit,machine,metric,value
-        abc,box,loop / physics,0.612345
-        abc,other,loop / physics,0.5
+        commit,machine,metric,value,steps
+        abc,box,loop / physics,0.612345,20000
+        abc,other,loop / physics,0.5,1.0
     """, HEAD.format(title="Throughput ratios", section="Throughput", order=40) + """
     where = { machine = "box" }
     digits = 2
@@ -127,7 +127,8 @@ def test_new_folders_are_picked_up_in_section_order_and_others_stay_off(tmp_path
     assert page.index("## MetaDrive") < page.index("## Throughput")
     assert "| agsa | 7.9K (0.395) | 0.40 (paper 0.40 ± 0.02) |" in page  # no std for nan; the paper beside
     assert "| mine | 20.0K (1.000) | 0.10 ± 0.05 |" in page  # a row the paper lacks: no "(paper ...)"
-    assert "| abc | box | loop / physics | 0.61 |" in page and "other" not in page
+    # One digits for every column: a whole number stored as one (a step count) stays whole.
+    assert "| abc | box | loop / physics | 0.61 | 20000 |" in page and "other" not in page
     assert "](docs/results/perf-x/)" in page and "docs/results/old" not in page
     assert "    python main.py simulate --seed 0" in page and "Commit: abc1234." in page
     assert mr.main(["--root", str(tmp_path), "--check"]) == 1  # no RESULTS.md yet
