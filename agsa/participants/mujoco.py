@@ -83,6 +83,14 @@ class MujocoProfile:
     function of (s, a) that a learner can find. Also what ``wants_takeover`` tells a failure-prediction gate or the
     ``gate_oracle`` option; the verdict I(s_t) is untouched. Not a human model; a
     control for "does it matter how a gate's misses fall?" (BENCHMARKS.md, the failure-prediction gate)."""
+    false_alarm_pattern: Literal["none", "one-side"] = "none"
+    """Human-gated: takeovers the judgement does not call for. ``none``: only the judgement's own (RLIF's coin:
+    0.05 of the actions it does not call needed). ``one-side``: also, when the learner's action errs to the side
+    of the judge's mean action that ``lapse_pattern = "blind-spot"`` marks ((a_l - a_J(s)) . v > 0), a takeover
+    with the chance the judgement gives a needed action (RLIF's 0.95; 1 without a coin), needed or not: false
+    alarms as a function of (s, a), which a learner can move away from. After ``monitoring_lapse``'s coin;
+    excludes the blind spot (the same side). Not a human model; the blind spot's counterpart, a control for "does
+    it matter how a gate's false alarms fall?" (BENCHMARKS.md, "Misses the learner can find stop RLIF")."""
     act: Literal["mean", "sample"] = "mean"
     """How the expert acts: its mean action tanh(mu(s)), or a sample of its policy (RLIF's reference:
     ``intervene_policy(observation, deterministic=False)``)."""
@@ -102,6 +110,12 @@ class MujocoProfile:
         if self.lapse_pattern not in ("random", "blind-spot"):
             raise ConfigError(f"profile '{self.name}': lapse_pattern must be 'random' or 'blind-spot', "
                               f"got {self.lapse_pattern!r}")
+        if self.false_alarm_pattern not in ("none", "one-side"):
+            raise ConfigError(f"profile '{self.name}': false_alarm_pattern must be 'none' or 'one-side', "
+                              f"got {self.false_alarm_pattern!r}")
+        if self.false_alarm_pattern == "one-side" and self.lapse_pattern == "blind-spot":
+            raise ConfigError(f"profile '{self.name}': false_alarm_pattern = 'one-side' and lapse_pattern = "
+                              "'blind-spot' mark the same side; use one of them")
 
     @property
     def expert_path(self) -> Path:
@@ -201,14 +215,21 @@ class MujocoParticipant(ImperfectParticipant):
         return self._load(name)
 
     def wants_takeover(self, ctx: DriveContext) -> bool:
-        """The base rule (lapse coin, then the judgement's decision), after the profile's blind spot if it has one."""
+        """The base rule (lapse coin, then the judgement's decision), after the profile's blind spot or one-sided
+        false alarms if it has them."""
         if self.profile.lapse_pattern == "blind-spot" and self.in_blind_spot(ctx.obs, ctx.agent_action):
             return False
+        if self.profile.false_alarm_pattern == "one-side" and self.in_blind_spot(ctx.obs, ctx.agent_action):
+            lapse = min(1.0, self.profile.monitoring_lapse + self.fatigue(ctx.env_step))
+            if lapse > 0 and self._mon_rng.random() < lapse:
+                return False
+            return bool(self._mon_rng.random() < getattr(self.judgement, "intervene_prob", 1.0))
         return super().wants_takeover(ctx)
 
     def in_blind_spot(self, obs: np.ndarray, agent_action: np.ndarray) -> bool:
-        """(a_l - a_J(s)) . v > 0: the learner's action errs to the side of the judge's mean action this
-        participant never takes over on (``lapse_pattern = "blind-spot"``)."""
+        """(a_l - a_J(s)) . v > 0: the learner's action errs to the marked side of the judge's mean action, where
+        a blind-spot participant never takes over (``lapse_pattern``) and a one-sided one always may
+        (``false_alarm_pattern``)."""
         judge = getattr(self.judgement, "judge_expert", self.expert)
         a = np.asarray(agent_action, np.float32).reshape(-1)
         if self._blind_direction is None:  # drawn once, at the first decision (the action size is known there)

@@ -183,3 +183,29 @@ def test_a_blind_spot_participant_never_takes_over_when_the_learner_errs_to_one_
     assert p.judgement.judge(ctxs[0]).needed == plain.judgement.judge(ctxs[0]).needed
     with pytest.raises(ConfigError, match="lapse_pattern"):
         make_participant("hopper-medium-rlif,lapse_pattern=sometimes", seed=0)
+
+
+def test_a_one_sided_participant_takes_over_on_that_side_needed_or_not():
+    p = make_participant("hopper-medium-rlif,false_alarm_pattern=one-side", seed=0)
+    plain = make_participant("hopper-medium-rlif", seed=0)
+    env = MujocoEnv(HOPPER, seed=0)
+    obs = env.reset(0)
+    env.close()
+    a_j = p.judgement.judge_expert.action(obs)
+    v = np.random.default_rng(0).normal(size=a_j.shape[0])
+    v /= np.linalg.norm(v)
+    near = np.clip(a_j + 0.01 * v, -1, 1).astype(np.float32)  # a hair off the judge's action, on the marked side
+    ctxs = [DriveContext(env=env, obs=obs, agent_action=near, env_step=k) for k in range(200)]
+    assert p.in_blind_spot(obs, near) and not plain.judgement.judge(ctxs[0]).needed  # on the side, not needed
+    ours, theirs = sum(map(p.wants_takeover, ctxs)), sum(map(plain.wants_takeover, ctxs))
+    assert ours >= 170 and theirs <= 30  # the needed action's 0.95 there; the plain coin's 0.05
+    # Off the marked side it decides as the plain profile does (the same streams).
+    other = np.clip(a_j - 0.9 * v, -1, 1).astype(np.float32)
+    p2, plain2 = (make_participant(n, seed=1) for n in ("hopper-medium-rlif,false_alarm_pattern=one-side",
+                                                         "hopper-medium-rlif"))
+    ctxs = [DriveContext(env=env, obs=obs, agent_action=other, env_step=k) for k in range(40)]
+    assert [p2.wants_takeover(c) for c in ctxs] == [plain2.wants_takeover(c) for c in ctxs]
+    with pytest.raises(ConfigError, match="false_alarm_pattern"):
+        make_participant("hopper-medium-rlif,false_alarm_pattern=both", seed=0)
+    with pytest.raises(ConfigError, match="same side"):
+        make_participant("hopper-medium-rlif,false_alarm_pattern=one-side,lapse_pattern=blind-spot", seed=0)
