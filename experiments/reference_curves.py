@@ -79,7 +79,7 @@ def main() -> int:
     ap.add_argument("--commit", default="")
     args = ap.parse_args()
     rows = []
-    fig, ax = plt.subplots(figsize=(7, 4.2))
+    fig, ax = plt.subplots(figsize=(10, 4.2))
     for run in args.runs:
         points, finished, ident = curve(run)
         xs, ys = [], []
@@ -110,7 +110,7 @@ def main() -> int:
                 label=f"reference: {name}")
     ax.set_xlabel("env steps")
     ax.set_ylabel("D4RL-normalised return, learner alone")
-    ax.legend(fontsize=7, loc="center right")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # beside the axes: no point hidden
     ax.grid(alpha=0.3)
     args.out.mkdir(parents=True, exist_ok=True)
     for run in args.runs:
