@@ -19,7 +19,11 @@ def _same(name: str) -> None:
     got, want = trace(name), GOLDEN[name]
     for key in ("evaluations", "truths", "reasons", "wants", "preferences"):
         assert got[key] == want[key], f"{name}: {key} differ"
-    np.testing.assert_allclose(np.array(got["actions"]), np.array(want["actions"]), rtol=0, atol=1e-6)
+    # The answers above are exact; the actions are float32 MLP outputs fed through MuJoCo for 500 steps, whose last
+    # bits depend on the CPU's matmul kernels (the traces were recorded on another machine; on an AMD EPYC they
+    # differ by up to 1.5e-4, growing along the trajectory). Any change of behaviour (another noise draw, another
+    # expert, another delay) moves them by 1e-2 or more.
+    np.testing.assert_allclose(np.array(got["actions"]), np.array(want["actions"]), rtol=0, atol=1e-3)
     assert len(got["actions"]) == len(want["actions"]) > 200
 
 

@@ -17,6 +17,18 @@ from tests.agsa.reference_learners import ReferenceSAC, ReferenceTD3, adamw_loop
 UPDATES = 1000
 
 
+@pytest.fixture
+def float64():
+    """The two implementations in double precision: what is compared is their maths, and in float32 the rounding
+    differences of batched against separate matmuls, amplified over hundreds of updates, depend on the CPU's
+    kernels (on an AMD EPYC they exceed 1e-3 after 1,000 SAC updates, where the machines the test was written on
+    kept them below 1e-4)."""
+    old = torch.get_default_dtype()
+    torch.set_default_dtype(torch.float64)
+    yield
+    torch.set_default_dtype(old)
+
+
 def _batches(obs_dim: int, act_dim: int, n: int, b: int):
     """Fixed minibatches of a bootstrapped problem: r = -(a - 0.5 tanh s_0)^2, s' = s + noise, done 1 in 10."""
     rng = np.random.default_rng(0)
@@ -35,27 +47,29 @@ def _max_rel(a: torch.Tensor, b: torch.Tensor) -> float:
 
 @pytest.mark.parametrize("layer_norm", [False, True], ids=["plain", "layernorm"])
 @pytest.mark.parametrize(("algo", "updates"), [("td3", 300), ("sac", UPDATES)])
-def test_the_first_updates_match_the_previous_implementation(algo, updates, layer_norm):
+def test_the_first_updates_match_the_previous_implementation(algo, updates, layer_norm, float64):
     """SAC: 1,000 updates. TD3: 300, because TD3 on this problem amplifies any perturbation of rounding size
     (1e-7) to 1e-3 .. 1e-1 within 1,000 updates (the next test shows it on the reference alone), and the
     batched matmuls and the fused AdamW round differently from the separate MLPs and the loop; they agree to
-    float rounding for as long as that perturbation stays small (the optimiser on its own: the last test)."""
+    float rounding for as long as that perturbation stays small (the optimiser on its own: the last test). Both run
+    in float64 (the fixture), where that rounding is 1e-16 and they agree to 1e-8."""
     cfg = LearnerConfig(algo=algo, hidden=(64, 64), batch_size=64, critic_layer_norm=layer_norm)
     torch.manual_seed(0)
     new = build_learner(5, 2, cfg, torch.Generator().manual_seed(1))
     torch.manual_seed(0)
     old = (ReferenceTD3 if algo == "td3" else ReferenceSAC)(5, 2, cfg, torch.Generator().manual_seed(1))
     for batch in _batches(5, 2, updates, 64):
+        batch = tuple(x.double() for x in batch)
         new.update(*batch)
         old.update(*batch)
     assert torch.equal(new.generator.get_state(), old.generator.get_state())  # the same random draws
     for k, v in old.actor.state_dict().items():
-        assert _max_rel(new.actor.state_dict()[k], v) < 1e-4, k
+        assert _max_rel(new.actor.state_dict()[k], v) < 1e-8, k
     for net_new, net_old in ((new.qf, old.qf), (new.qf_target, old.qf_target)):
         for k, v in net_old.state_dict().items():
-            assert _max_rel(net_new.twin_state_dict()[k], v) < 1e-4, k
+            assert _max_rel(net_new.twin_state_dict()[k], v) < 1e-8, k
     if algo == "sac":
-        assert new.alpha == pytest.approx(old.alpha, rel=1e-4)
+        assert new.alpha == pytest.approx(old.alpha, rel=1e-8)
     moved = [float((v - p).abs().max()) for v, p in zip(old.actor.state_dict().values(),
                                                             _fresh_actor(algo, cfg).state_dict().values())]
     assert max(moved) > 0.02  # the runs trained: agreement is not that of two untouched networks
