@@ -7,7 +7,8 @@ A finished run has learning_curve.csv; a running one has its curve in checkpoint
 written at each evaluation), read without loading its networks. Writes OUT/table.csv (one row per run and
 evaluation, with the gate's figures over the 10,000 steps before it from the run's train_log.csv: the share of
 takeovers the participant judged needed, the learner's mean stretch of control, the share of its D_l transitions
-penalised), OUT/table.md, OUT/curves.png and a copy of each run's run.json and train_log.csv in OUT/RUN/ (D4RL-normalised return of the learner alone against env steps, with
+penalised), OUT/table.md, OUT/curves.png and a copy of each run's run.json and train_log.csv in OUT/RUN/, with an
+unfinished run's evaluations as OUT/RUN/curve.csv, read from there when the run folder is such a copy (D4RL-normalised return of the learner alone against env steps, with
 RLIF's released readings at 20K and 50K as marks; references.md: Hopper, random interventions, UTD 15, 40 % expert
 about 35 / 57; Walker2d, value-based, UTD 1, 70 % expert about 36 / 84).
 """
@@ -30,6 +31,10 @@ import torch  # noqa: E402
 REFERENCE = {"Hopper (RLIF, random interventions, UTD 15, 40 % expert)": {20_000: 35, 50_000: 57},
              "Walker2d (RLIF, value-based, UTD 1, 70 % expert)": {20_000: 36, 50_000: 84}}
 """Approximate readings of pd-perry/RLIF's plots/ (references.md)."""
+CURVE_COPY = "curve.csv"
+"""An unfinished run's evaluations, written beside its copied files: the checkpoint they come from is not
+published, and a machine that ends takes it along."""
+CURVE_FIELDS = ["env_step", "test_normalized_return", "human_attention_rate", "human_steps", "takeovers"]
 FIELDS = ["run", "condition", "participant", "seed", "env_step", "normalized_return", "human_attention_rate",
           "participant_share", "takeovers", "judged_needed", "mean_stretch", "penalised_share", "finished"]
 
@@ -65,11 +70,14 @@ def curve(run: Path) -> tuple[list[dict], bool, dict]:
     if (run / "learning_curve.csv").exists() and (run / "metrics.json").exists():
         with (run / "learning_curve.csv").open() as fh:
             return list(csv.DictReader(fh)), True, ident
-    if not (run / "checkpoint.pt").exists():
-        print(f"{run}: no checkpoint yet, so no evaluation to show", file=sys.stderr)
-        return [], False, ident
-    payload = torch.load(run / "checkpoint.pt", map_location="cpu", weights_only=False)
-    return list(payload.get("extra", {}).get("curve", [])), False, ident
+    if (run / "checkpoint.pt").exists():
+        payload = torch.load(run / "checkpoint.pt", map_location="cpu", weights_only=False)
+        return list(payload.get("extra", {}).get("curve", [])), False, ident
+    if (run / CURVE_COPY).exists():  # an unfinished run's curve as published (its checkpoint is not kept)
+        with (run / CURVE_COPY).open() as fh:
+            return list(csv.DictReader(fh)), False, ident
+    print(f"{run}: no checkpoint yet, so no evaluation to show", file=sys.stderr)
+    return [], False, ident
 
 
 def main() -> int:
@@ -116,9 +124,15 @@ def main() -> int:
     for run in args.runs:
         if run.resolve().parent != args.out.resolve():
             (args.out / run.name).mkdir(exist_ok=True)
-            for name in ("run.json", "train_log.csv", "learning_curve.csv", "metrics.json"):
+            for name in ("run.json", "train_log.csv", "learning_curve.csv", "metrics.json", CURVE_COPY):
                 if (run / name).exists():
                     shutil.copy2(run / name, args.out / run.name / name)
+        if not (run / "learning_curve.csv").exists():  # unfinished: keep the curve read from its checkpoint
+            points = curve(run)[0]
+            with (args.out / run.name / CURVE_COPY).open("w", newline="") as fh:
+                w = csv.DictWriter(fh, fieldnames=CURVE_FIELDS, extrasaction="ignore")
+                w.writeheader()
+                w.writerows(points)
     fig.tight_layout()
     fig.savefig(args.out / "curves.png", dpi=120)
     with (args.out / "table.csv").open("w", newline="") as fh:

@@ -155,6 +155,8 @@ def main() -> None:
         m["protocol_condition"] = condition_of(d, m)  # read once; the tables and plot below use it
         runs.append((d, m))
         dest = args.out / d.name
+        if dest.resolve() == d.resolve():
+            continue  # a run already published in this folder: its files are there
         dest.mkdir(exist_ok=True)
         for name in COPIED:
             if (d / name).exists():
