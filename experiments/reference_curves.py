@@ -87,9 +87,11 @@ def main() -> int:
     ap.add_argument("--commit", default="")
     args = ap.parse_args()
     rows = []
+    curves: dict[Path, list[dict]] = {}
     fig, ax = plt.subplots(figsize=(10, 4.2))
     for run in args.runs:
         points, finished, ident = curve(run)
+        curves[run] = points
         xs, ys = [], []
         log = train_log(run)
         last = 0
@@ -128,7 +130,7 @@ def main() -> int:
                 if (run / name).exists():
                     shutil.copy2(run / name, args.out / run.name / name)
         if not (run / "learning_curve.csv").exists():  # unfinished: keep the curve read from its checkpoint
-            points = curve(run)[0]
+            points = curves[run]  # read once above (a running run's checkpoint is large)
             with (args.out / run.name / CURVE_COPY).open("w", newline="") as fh:
                 w = csv.DictWriter(fh, fieldnames=CURVE_FIELDS, extrasaction="ignore")
                 w.writeheader()

@@ -70,10 +70,14 @@ class ImperfectParticipant:
 
     def wants_takeover(self, ctx: DriveContext) -> bool:
         """Human-gated: the judgement's takeover decision, unless the participant's attention lapses."""
-        lapse = min(1.0, self.profile.monitoring_lapse + self.fatigue(ctx.env_step))
-        if lapse > 0 and self._mon_rng.random() < lapse:
+        if self.lapses(ctx):
             return False
         return self.judgement.takeover(ctx, self._mon_rng)
+
+    def lapses(self, ctx: DriveContext) -> bool:
+        """The monitoring-lapse coin (``monitoring_lapse`` plus fatigue) on the monitoring stream."""
+        lapse = min(1.0, self.profile.monitoring_lapse + self.fatigue(ctx.env_step))
+        return lapse > 0 and bool(self._mon_rng.random() < lapse)
 
     def true_preference(self, current: Segment, previous: Segment) -> float:
         """Ground truth: the segment with the larger environment return is better; within the profile's

@@ -220,8 +220,7 @@ class MujocoParticipant(ImperfectParticipant):
         if self.profile.lapse_pattern == "blind-spot" and self.in_blind_spot(ctx.obs, ctx.agent_action):
             return False
         if self.profile.false_alarm_pattern == "one-side" and self.in_blind_spot(ctx.obs, ctx.agent_action):
-            lapse = min(1.0, self.profile.monitoring_lapse + self.fatigue(ctx.env_step))
-            if lapse > 0 and self._mon_rng.random() < lapse:
+            if self.lapses(ctx):
                 return False
             return bool(self._mon_rng.random() < getattr(self.judgement, "intervene_prob", 1.0))
         return super().wants_takeover(ctx)

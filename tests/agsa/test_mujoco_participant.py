@@ -161,16 +161,20 @@ def test_shipped_expert_scores_in_its_band(family, level):
     assert lo <= env.normalized_score(summary.episodic_return) <= hi
 
 
-def test_a_blind_spot_participant_never_takes_over_when_the_learner_errs_to_one_side():
-    p = make_participant("hopper-medium-rlif,lapse_pattern=blind-spot", seed=0)
-    plain = make_participant("hopper-medium-rlif", seed=0)
+def _marked_side(p):
+    """A real Hopper start state, the judge's mean action there and the unit direction v that marks the side."""
     env = MujocoEnv(HOPPER, seed=0)
     obs = env.reset(0)
     env.close()
-    judge = p.judgement.judge_expert
-    a_j = judge.action(obs)
-    v = np.random.default_rng(0).normal(size=a_j.shape[0])
-    v /= np.linalg.norm(v)
+    a_j = p.judgement.judge_expert.action(obs)
+    v = np.random.default_rng(0).normal(size=a_j.shape[0])  # BLIND_SPOT_SEED
+    return env, obs, a_j, v / np.linalg.norm(v)
+
+
+def test_a_blind_spot_participant_never_takes_over_when_the_learner_errs_to_one_side():
+    p = make_participant("hopper-medium-rlif,lapse_pattern=blind-spot", seed=0)
+    plain = make_participant("hopper-medium-rlif", seed=0)
+    env, obs, a_j, v = _marked_side(p)
     for step, delta in enumerate((0.3, 0.6, 0.9)):
         worse = np.clip(a_j + delta * v, -1, 1).astype(np.float32)  # errs to the blind side
         assert p.in_blind_spot(obs, worse) and not p.in_blind_spot(obs, np.clip(a_j - delta * v, -1, 1))
@@ -188,12 +192,7 @@ def test_a_blind_spot_participant_never_takes_over_when_the_learner_errs_to_one_
 def test_a_one_sided_participant_takes_over_on_that_side_needed_or_not():
     p = make_participant("hopper-medium-rlif,false_alarm_pattern=one-side", seed=0)
     plain = make_participant("hopper-medium-rlif", seed=0)
-    env = MujocoEnv(HOPPER, seed=0)
-    obs = env.reset(0)
-    env.close()
-    a_j = p.judgement.judge_expert.action(obs)
-    v = np.random.default_rng(0).normal(size=a_j.shape[0])
-    v /= np.linalg.norm(v)
+    env, obs, a_j, v = _marked_side(p)
     near = np.clip(a_j + 0.01 * v, -1, 1).astype(np.float32)  # a hair off the judge's action, on the marked side
     ctxs = [DriveContext(env=env, obs=obs, agent_action=near, env_step=k) for k in range(200)]
     assert p.in_blind_spot(obs, near) and not plain.judgement.judge(ctxs[0]).needed  # on the side, not needed
