@@ -31,6 +31,7 @@ All SQL is parameterised; table and column names are never built from input.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import os
@@ -64,6 +65,24 @@ _STEP_COLS = (
     "route_completion", "done", "latency_ms", "input_age_ms", "speedup", "pos_x", "pos_y", "heading", "speed",
 )
 _INSERT_STEP = f"INSERT OR REPLACE INTO steps ({', '.join(_STEP_COLS)}) VALUES ({', '.join('?' * len(_STEP_COLS))})"  # noqa: S608 - constant column list
+
+
+@contextlib.contextmanager
+def transaction(conn: sqlite3.Connection, begin: str = "BEGIN") -> Iterator[None]:
+    """One explicit transaction on an autocommit connection: committed if the block ends, else rolled back.
+
+    The exception may come from a signal handler (SIGTERM and Ctrl-C raise in the main thread between two
+    bytecodes), so it can arrive just before BEGIN ran or just after COMMIT returned; then no transaction is open
+    and a ROLLBACK would raise "no transaction is active" over the real exception (CI failure of stop 37).
+    """
+    try:
+        conn.execute(begin)
+        yield
+        conn.execute("COMMIT")
+    except BaseException:
+        if conn.in_transaction:
+            conn.execute("ROLLBACK")
+        raise
 
 
 def utc_now() -> str:
@@ -268,16 +287,11 @@ class StudyStore:
         row = self._conn.execute("SELECT uid, home FROM store_identity LIMIT 1").fetchone()
         if row is None:
             uid = uuid.uuid4().hex
-            self._conn.execute("BEGIN")
-            try:
+            with transaction(self._conn):
                 self._conn.execute("INSERT INTO store_identity (uid, home, created_utc) VALUES (?, ?, ?)",
                                    (uid, here, utc_now()))
                 self._conn.execute("UPDATE checkpoints SET owner_uid = ? WHERE owner_uid IS NULL", (uid,))
                 self._conn.execute("UPDATE files SET owner_uid = ? WHERE owner_uid IS NULL", (uid,))
-                self._conn.execute("COMMIT")
-            except BaseException:
-                self._conn.execute("ROLLBACK")
-                raise
             return uid
         uid, home = str(row[0]), str(row[1])
         if home == here or _same_file(home, here):
@@ -463,8 +477,7 @@ class StudyStore:
         """Take the session's lease (resuming it); refused while another live process holds it."""
         with self._lock:
             self._flush_locked()
-            self._conn.execute("BEGIN IMMEDIATE")  # read and take the lease in one write transaction
-            try:
+            with transaction(self._conn, "BEGIN IMMEDIATE"):  # read and take the lease in one write transaction
                 row = self._conn.execute("SELECT * FROM sessions WHERE session_id = ?", (session_id,)).fetchone()
                 if row is None:
                     raise UserError(f"no session {session_id} in {self.path}")
@@ -476,10 +489,6 @@ class StudyStore:
                     "UPDATE sessions SET pid = ?, status = 'running', owner = ?, owner_host = ?, owner_pid = ?,"
                     " owner_since_utc = ?, heartbeat_unix = ? WHERE session_id = ?",
                     (os.getpid(), self.owner, lease.HOST, os.getpid(), utc_now(), time.time(), session_id))
-                self._conn.execute("COMMIT")
-            except BaseException:
-                self._conn.execute("ROLLBACK")
-                raise
         self.own_sessions.add(session_id)
         self._leases.add(session_id)
 
@@ -627,15 +636,14 @@ class StudyStore:
     def _flush_locked(self) -> None:
         if not self._steps:
             return
-        rows, self._steps = self._steps, []
-        oldest, self._oldest = self._oldest, None
-        self._conn.execute("BEGIN")
-        try:
+        # The buffer is emptied only once its rows are committed: a flush that fails (a full disk, a locked file,
+        # a SIGTERM landing mid-write) keeps them for the next one. A step's row is keyed by (block, env step) and
+        # written with INSERT OR REPLACE, so rows that did commit just before the exception are rewritten unchanged.
+        rows, oldest = self._steps, self._oldest
+        with transaction(self._conn):
             self._conn.executemany(_INSERT_STEP, rows)
-            self._conn.execute("COMMIT")
-        except BaseException:
-            self._conn.execute("ROLLBACK")
-            raise
+        self._steps = []
+        self._oldest = None
         self.last_commit_mono = time.monotonic()
         if oldest is not None:
             self.max_commit_lag_s = max(self.max_commit_lag_s, self.last_commit_mono - oldest)
@@ -726,8 +734,7 @@ class StudyStore:
         now = utc_now()
         with self._lock:
             self._flush_locked()
-            self._conn.execute("BEGIN")
-            try:
+            with transaction(self._conn):
                 for a in answers:
                     cur = self._conn.execute(
                         "INSERT INTO answers (session_id, block_id, condition, instrument_id, instrument_version,"
@@ -738,10 +745,6 @@ class StudyStore:
                          a.response_time_s, now),
                     )
                     ids.append(int(cur.lastrowid or 0))
-                self._conn.execute("COMMIT")
-            except BaseException:
-                self._conn.execute("ROLLBACK")
-                raise
         return ids
 
     def answers(self, session_id: int | None = None) -> list[dict[str, Any]]:
@@ -797,8 +800,7 @@ class StudyStore:
                        sha256: str | None = None) -> int:
         with self._lock:
             self._flush_locked()
-            self._conn.execute("BEGIN")
-            try:
+            with transaction(self._conn):
                 cur = self._conn.execute(
                     "INSERT INTO checkpoints (block_id, env_step, path, sha256, created_utc, owner_uid)"
                     " VALUES (?, ?, ?, ?, ?, ?)",
@@ -807,10 +809,6 @@ class StudyStore:
                 cid = int(cur.lastrowid or 0)
                 self._conn.executemany("INSERT OR IGNORE INTO checkpoint_sessions VALUES (?, ?)",
                                        [(cid, s) for s in set(trained_on_sessions)])
-                self._conn.execute("COMMIT")
-            except BaseException:
-                self._conn.execute("ROLLBACK")
-                raise
         return cid
 
     def last_checkpoint(self, block_ids: Iterable[int]) -> dict[str, Any] | None:
@@ -876,8 +874,7 @@ class StudyStore:
         """Record an export and the participants it holds (``status`` 'partial' while it is being written)."""
         with self._lock:
             self._flush_locked()
-            self._conn.execute("BEGIN")
-            try:
+            with transaction(self._conn):
                 cur = self._conn.execute(
                     "INSERT INTO exports (created_utc, out_path, scope, app_version, status) VALUES (?, ?, ?, ?, ?)",
                     (utc_now(), str(out_path), scope, app_version, status),
@@ -885,10 +882,6 @@ class StudyStore:
                 eid = int(cur.lastrowid or 0)
                 self._conn.executemany("INSERT OR IGNORE INTO export_participants VALUES (?, ?)",
                                        [(eid, p) for p in participant_ids])
-                self._conn.execute("COMMIT")
-            except BaseException:
-                self._conn.execute("ROLLBACK")
-                raise
         return eid
 
     def finish_export(self, export_id: int, out_path: str | Path | None, status: str = "complete") -> None:
@@ -903,14 +896,9 @@ class StudyStore:
         """An export that failed and was removed before it held anything anyone saw."""
         with self._lock:
             self._flush_locked()
-            self._conn.execute("BEGIN")
-            try:
+            with transaction(self._conn):
                 self._conn.execute("DELETE FROM export_participants WHERE export_id = ?", (export_id,))
                 self._conn.execute("DELETE FROM exports WHERE export_id = ?", (export_id,))
-                self._conn.execute("COMMIT")
-            except BaseException:
-                self._conn.execute("ROLLBACK")
-                raise
 
     def exports(self) -> list[dict[str, Any]]:
         return self.query("SELECT * FROM exports ORDER BY export_id")

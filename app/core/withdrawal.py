@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from agsa.errors import UserError
-from app.core.storage import StudyStore
+from app.core.storage import StudyStore, transaction
 
 log = logging.getLogger("app.core.withdrawal")
 
@@ -139,8 +139,7 @@ def withdraw(store: StudyStore, participant_id: str, reason: str = "") -> dict[s
         number = store.participant(participant_id)["number"]  # type: ignore[index]
         ckpts = [(r["checkpoint_id"],) for r in store.query(_CKPTS, {"pid": participant_id})]
         rows = 0
-        store.conn.execute("BEGIN")
-        try:
+        with transaction(store.conn):
             for sql in ("DELETE FROM checkpoint_sessions WHERE checkpoint_id = ?",
                         "DELETE FROM checkpoints WHERE checkpoint_id = ?"):
                 rows += sum(store.conn.execute(sql, c).rowcount for c in ckpts)
@@ -152,10 +151,6 @@ def withdraw(store: StudyStore, participant_id: str, reason: str = "") -> dict[s
                 "INSERT INTO withdrawals (participant_id, number, withdrawn_utc, reason, exports, rows_deleted)"
                 " VALUES (?, ?, ?, ?, ?, ?)",
                 (participant_id, number, utc_now(), reason, json.dumps(exports), rows))
-            store.conn.execute("COMMIT")
-        except BaseException:
-            store.conn.execute("ROLLBACK")
-            raise
         removed, kept = [], [str(f["path"]) for f in files if not f["mine"]]
         for f in files:
             p = f["path"]

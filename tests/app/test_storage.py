@@ -100,6 +100,51 @@ def test_steps_are_committed_within_a_second_without_further_calls(tmp_path: Pat
         store.close()
 
 
+def test_a_failed_flush_keeps_its_steps_for_the_next(tmp_path: Path, pilot) -> None:
+    """A flush that fails inside SQLite (here a trigger aborting the insert, as a full disk would) loses no step."""
+    path = tmp_path / "s.sqlite"
+    store = StudyStore(path)
+    try:
+        s = new_session(store, pilot)
+        bid = store.start_block(s.session_id, 1, "condition", "agsa", 100)
+        for i in range(5):
+            store.add_step(bid, step_row(i))
+        with store.lock:
+            store.conn.execute("CREATE TEMP TRIGGER full_disk BEFORE INSERT ON steps "
+                               "BEGIN SELECT RAISE(ABORT, 'database or disk is full'); END")
+        with pytest.raises(sqlite3.IntegrityError, match="disk is full"):
+            store.flush()
+        assert not store.conn.in_transaction
+        with store.lock:
+            store.conn.execute("DROP TRIGGER full_disk")
+        store.add_step(bid, step_row(5))
+        store.flush()
+        assert [g["env_step"] for g in store.steps(bid)] == [0, 1, 2, 3, 4, 5]
+    finally:
+        store.close()
+
+
+def test_an_interrupt_just_after_commit_is_not_masked(tmp_path: Path) -> None:
+    """SIGTERM's handler raises between two bytecodes, so it can land after COMMIT returned; the interrupt must
+    reach the caller as itself, not as "cannot rollback - no transaction is active" (CI of stop 37), and the
+    committed rows stay."""
+    from app.core.storage import transaction
+
+    con = sqlite3.connect(tmp_path / "t.sqlite", isolation_level=None)
+    con.execute("CREATE TABLE t (x INTEGER)")
+    with pytest.raises(KeyboardInterrupt):
+        with transaction(con):
+            con.execute("INSERT INTO t VALUES (1)")
+            con.execute("COMMIT")  # as if the block had ended and COMMIT had just returned
+            raise KeyboardInterrupt
+    with pytest.raises(KeyboardInterrupt):
+        with transaction(con):
+            con.execute("INSERT INTO t VALUES (2)")
+            raise KeyboardInterrupt  # mid-transaction: rolled back
+    assert con.execute("SELECT x FROM t").fetchall() == [(1,)] and not con.in_transaction
+    con.close()
+
+
 def test_answers_carry_version_anchors_and_order(study_store: StudyStore, pilot) -> None:
     s = new_session(study_store, pilot)
     bid = study_store.start_block(s.session_id, 1, "condition", "agsa", 100)
