@@ -10,6 +10,8 @@ export SDL_AUDIODRIVER ?= dummy
 # (benchmarks/perf/), the experiment drivers and analysis (experiments/) and the repository's own
 # scripts (make_results.py).
 LINT_PATHS := agsa app main.py tests benchmarks experiments scripts
+# Test processes (pytest-xdist): one per core of the 2-core lab and CI machines. TEST_WORKERS=0 runs serially.
+TEST_WORKERS ?= 2
 
 .PHONY: run test test-fast lint demo screenshots bench results clean sysdeps
 
@@ -42,11 +44,11 @@ test: $(STAMP)
 	@bash scripts/sysdeps.sh --python $(VPY) --test
 	$(VPY) -m ruff check $(LINT_PATHS)
 	$(VENV)/bin/lint-imports
-	$(VPY) -m pytest
+	$(VPY) -m pytest -n $(TEST_WORKERS)
 
 test-fast: $(STAMP)
 	@bash scripts/sysdeps.sh --python $(VPY) --test
-	$(VPY) -m pytest -m "not slow"
+	$(VPY) -m pytest -n $(TEST_WORKERS) -m "not slow"
 
 lint: $(STAMP)
 	$(VPY) -m ruff check $(LINT_PATHS)
