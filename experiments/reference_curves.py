@@ -129,7 +129,9 @@ def main() -> int:
             for name in ("run.json", "train_log.csv", "learning_curve.csv", "metrics.json", CURVE_COPY):
                 if (run / name).exists():
                     shutil.copy2(run / name, args.out / run.name / name)
-        if not (run / "learning_curve.csv").exists():  # unfinished: keep the curve read from its checkpoint
+        if (run / "learning_curve.csv").exists():  # finished since it was last published: its curve.csv is stale
+            (args.out / run.name / CURVE_COPY).unlink(missing_ok=True)
+        else:  # unfinished: keep the curve read from its checkpoint
             points = curves[run]  # read once above (a running run's checkpoint is large)
             with (args.out / run.name / CURVE_COPY).open("w", newline="") as fh:
                 w = csv.DictWriter(fh, fieldnames=CURVE_FIELDS, extrasaction="ignore")
