@@ -126,7 +126,7 @@ def main() -> int:
     for run in args.runs:
         if run.resolve().parent != args.out.resolve():
             (args.out / run.name).mkdir(exist_ok=True)
-            for name in ("run.json", "train_log.csv", "learning_curve.csv", "metrics.json", CURVE_COPY):
+            for name in ("run.json", "train_log.csv", "learning_curve.csv", "metrics.json"):  # curve.csv: below
                 if (run / name).exists():
                     shutil.copy2(run / name, args.out / run.name / name)
         if (run / "learning_curve.csv").exists():  # finished since it was last published: its curve.csv is stale

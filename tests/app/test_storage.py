@@ -21,6 +21,11 @@ def new_session(store: StudyStore, pilot, pid: str = "P001") -> StudySession:
     return StudySession.new(store, pilot, pid, "0.1.0-test")
 
 
+def new_block(store: StudyStore, pilot) -> int:
+    """P001's first condition block (AGSA, 100 steps): the block_id that steps are recorded under."""
+    return store.start_block(new_session(store, pilot).session_id, 1, "condition", "agsa", 100)
+
+
 def test_schema_version_wal_and_reopen(tmp_path: Path) -> None:
     path = tmp_path / "s.sqlite"
     with StudyStore(path) as store:
@@ -59,8 +64,7 @@ def test_not_a_database_is_a_user_error(tmp_path: Path) -> None:
 
 
 def test_steps_round_trip_every_field(study_store: StudyStore, pilot) -> None:
-    s = new_session(study_store, pilot)
-    bid = study_store.start_block(s.session_id, 1, "condition", "agsa", 100)
+    bid = new_block(study_store, pilot)
     rows = [step_row(i, episode=i // 5, controller="human" if i % 3 == 0 else "agent", cost=float(i % 2))
             for i in range(12)]
     for r in rows:
@@ -84,8 +88,7 @@ def test_steps_are_committed_within_a_second_without_further_calls(tmp_path: Pat
     path = tmp_path / "s.sqlite"
     store = StudyStore(path)
     try:
-        s = new_session(store, pilot)
-        bid = store.start_block(s.session_id, 1, "condition", "agsa", 100)
+        bid = new_block(store, pilot)
         for i in range(5):
             store.add_step(bid, step_row(i))
         other = sqlite3.connect(path)  # another reader sees only committed rows
@@ -100,28 +103,24 @@ def test_steps_are_committed_within_a_second_without_further_calls(tmp_path: Pat
         store.close()
 
 
-def test_a_failed_flush_keeps_its_steps_for_the_next(tmp_path: Path, pilot) -> None:
-    """A flush that fails inside SQLite (here a trigger aborting the insert, as a full disk would) loses no step."""
-    path = tmp_path / "s.sqlite"
-    store = StudyStore(path)
-    try:
-        s = new_session(store, pilot)
-        bid = store.start_block(s.session_id, 1, "condition", "agsa", 100)
-        for i in range(5):
-            store.add_step(bid, step_row(i))
-        with store.lock:
-            store.conn.execute("CREATE TEMP TRIGGER full_disk BEFORE INSERT ON steps "
-                               "BEGIN SELECT RAISE(ABORT, 'database or disk is full'); END")
-        with pytest.raises(sqlite3.IntegrityError, match="disk is full"):
-            store.flush()
-        assert not store.conn.in_transaction
-        with store.lock:
-            store.conn.execute("DROP TRIGGER full_disk")
-        store.add_step(bid, step_row(5))
+def test_a_failed_flush_keeps_its_steps_for_the_next(study_store: StudyStore, pilot) -> None:
+    """A flush that fails inside SQLite (here a trigger aborting the insert, as a full disk would) loses no step,
+    whether the background flusher or the explicit flush below meets the failure first."""
+    store = study_store
+    bid = new_block(store, pilot)
+    with store.lock:
+        store.conn.execute("CREATE TEMP TRIGGER full_disk BEFORE INSERT ON steps "
+                           "BEGIN SELECT RAISE(ABORT, 'database or disk is full'); END")
+    for i in range(5):
+        store.add_step(bid, step_row(i))
+    with pytest.raises(sqlite3.IntegrityError, match="disk is full"):
         store.flush()
-        assert [g["env_step"] for g in store.steps(bid)] == [0, 1, 2, 3, 4, 5]
-    finally:
-        store.close()
+    assert not store.conn.in_transaction
+    with store.lock:
+        store.conn.execute("DROP TRIGGER full_disk")
+    store.add_step(bid, step_row(5))
+    store.flush()
+    assert [g["env_step"] for g in store.steps(bid)] == [0, 1, 2, 3, 4, 5]
 
 
 def test_an_interrupt_just_after_commit_is_not_masked(tmp_path: Path) -> None:
