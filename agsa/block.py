@@ -13,7 +13,8 @@ loop's caller hands it the events of every loop call (``after``); the runner the
 - logs the latest training stats every ``log_every`` env steps (``BlockHooks.log``);
 - at an episode boundary, checkpoints every ``checkpoint_every`` env steps and (at a boundary
   an env step reached) evaluates every ``eval_every`` env steps, before the budget; the final
-  evaluation is the caller's (``BlockHooks.checkpoint`` / ``evaluate``).
+  evaluation is the caller's (``BlockHooks.checkpoint`` / ``evaluate``). A checkpoint due while an
+  evaluation is owed waits for the boundary that makes it.
 
 Where the updates run and when a tick happens is the caller's (the app: its worker thread
 and its timer); what the schedule is, is this module's. ``run()`` drives a block headless,
@@ -180,10 +181,14 @@ class BlockRunner:
         step = self.loop.stats.env_steps
         # Evaluations only at a boundary an env step reached (not one reached by answering the
         # questions of a segment the episode's end cut), as simulate's recorded figures were made.
-        if n and self._next_eval is not None and self._next_eval <= step < self.schedule.env_steps:
+        eval_owed = self._next_eval is not None and self._next_eval <= step < self.schedule.env_steps
+        if n and eval_owed:
             self.hooks.evaluate()
             self._next_eval = next_multiple(step, self.schedule.eval_every)
-        if self._next_ckpt is not None and step >= self._next_ckpt:
+            eval_owed = False
+        # A checkpoint waits while an evaluation is owed: a resumed block schedules its evaluations from the loop's
+        # step count, so one owed at the checkpoint would never be made (the literal AGSA's seed 2 lost its 20K row).
+        if self._next_ckpt is not None and step >= self._next_ckpt and not eval_owed:
             self.hooks.checkpoint()
             self._next_ckpt = next_multiple(step, self.schedule.checkpoint_every)
 
