@@ -3,20 +3,23 @@
 from __future__ import annotations
 
 from agsa.block import BlockHooks, BlockRunner, BlockSchedule
+from agsa.loop import InteractionLoop
 from tests.agsa.helpers import ScriptedGate, build, small_config
 from tests.agsa.toy import ChainEnv, FixedPolicy
 
 
 class Recorder(BlockHooks):
-    def __init__(self, runner_of: list[BlockRunner]) -> None:
-        self.runner_of = runner_of
+    """The env step of every evaluation and checkpoint the schedule asks for, in order."""
+
+    def __init__(self, loop: InteractionLoop) -> None:
+        self.loop = loop
         self.calls: list[tuple[str, int]] = []
 
     def evaluate(self) -> None:
-        self.calls.append(("evaluate", self.runner_of[0].loop.stats.env_steps))
+        self.calls.append(("evaluate", self.loop.stats.env_steps))
 
     def checkpoint(self) -> None:
-        self.calls.append(("checkpoint", self.runner_of[0].loop.stats.env_steps))
+        self.calls.append(("checkpoint", self.loop.stats.env_steps))
 
 
 def test_a_checkpoint_waits_for_an_evaluation_that_is_due() -> None:
@@ -27,12 +30,9 @@ def test_a_checkpoint_waits_for_an_evaluation_that_is_due() -> None:
     step reaches, after the evaluation."""
     env = ChainEnv(length=10, danger=(), seed=0)
     trainer, loop, _ = build(env, small_config(), policy=FixedPolicy(0.5), gate=ScriptedGate({6}))
-    holder: list[BlockRunner] = []
-    hooks = Recorder(holder)
+    hooks = Recorder(loop)
     schedule = BlockSchedule(env_steps=40, checkpoint_every=9, eval_every=9, answer_at_budget=False)
-    runner = BlockRunner.inline(loop, trainer, schedule, hooks)
-    holder.append(runner)
-    runner.run()
+    BlockRunner.inline(loop, trainer, schedule, hooks).run()
     assert loop.stats.takeovers >= 1
     evaluations = [s for kind, s in hooks.calls if kind == "evaluate"]
     checkpoints = [s for kind, s in hooks.calls if kind == "checkpoint"]
