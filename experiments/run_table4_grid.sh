@@ -11,7 +11,8 @@
 # - bc on 30,000 participant-driven steps (the paper's human involvement for BC);
 # - gail at 100,000 env steps, one seed (the paper ran 2M; 100K is what one core gives in about a session).
 # JOBS cells at a time (default 1: one core; the other runs a long MuJoCo run). Tables: each OUTDIR/NAME/table.md,
-# combined by experiments/combine_grids.py.
+# combined by experiments/combine_grids.py. Publish each finished cell's small files as it ends (a machine may not come
+# back): experiments/publish_grid.py OUTDIR docs/results/table4-grid --except-in docs/results/table4-pvp-ref/cells.
 set -u
 OUT=${1:?output folder}
 JOBS=${2:-1}
