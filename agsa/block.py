@@ -181,16 +181,18 @@ class BlockRunner:
         step = self.loop.stats.env_steps
         # Evaluations only at a boundary an env step reached (not one reached by answering the
         # questions of a segment the episode's end cut), as simulate's recorded figures were made.
-        eval_owed = self._next_eval is not None and self._next_eval <= step < self.schedule.env_steps
-        if n and eval_owed:
+        if n and self._eval_owed(step):
             self.hooks.evaluate()
             self._next_eval = next_multiple(step, self.schedule.eval_every)
-            eval_owed = False
         # A checkpoint waits while an evaluation is owed: a resumed block schedules its evaluations from the loop's
         # step count, so one owed at the checkpoint would never be made (the literal AGSA's seed 2 lost its 20K row).
-        if self._next_ckpt is not None and step >= self._next_ckpt and not eval_owed:
+        if self._next_ckpt is not None and step >= self._next_ckpt and not self._eval_owed(step):
             self.hooks.checkpoint()
             self._next_ckpt = next_multiple(step, self.schedule.checkpoint_every)
+
+    def _eval_owed(self, step: int) -> bool:
+        """An evaluation is due by ``step`` and not made yet (none at or past the budget: the final one is the caller's)."""
+        return self._next_eval is not None and self._next_eval <= step < self.schedule.env_steps
 
     def run(self) -> None:
         """Drive the block headless to its end; the participant answers (``loop.advance``)."""

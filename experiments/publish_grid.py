@@ -2,7 +2,7 @@
 does not take them along (the fifteenth session lost 17 cells that way).
 
 For every GRID_ROOT/<grid>/cells/<cell>/ whose metrics.json exists and parses (the grid's own test of "finished",
-app/core/grid/cells.py), copies metrics.json, learning_curve.csv, train_log.csv and run.json to
+app/core/grid/cells.py), copies its SMALL_FILES (run.json, metrics.json, learning_curve.csv, train_log.csv) to
 DEST/<grid>/cells/<cell>/, and the grid's grid.json to DEST/<grid>/, so experiments/combine_grids.py can read DEST's
 folders as grids. Checkpoints, takeover logs and test episodes stay behind (they are large, or rebuilt by a rerun).
 A cell already in DEST, or in a folder given with --except-in (cells published elsewhere), is left alone; rerun it
@@ -19,14 +19,13 @@ import shutil
 import sys
 from pathlib import Path
 
-from app.core.grid.cells import load_metrics
-
-SMALL_FILES = ("metrics.json", "learning_curve.csv", "train_log.csv", "run.json")
+from app.core.grid.cells import SMALL_FILES, load_metrics
 
 
 def publish(root: Path, dest: Path, except_in: list[Path]) -> list[str]:
     """Copy the finished cells not yet published; returns their '<grid>/<cell>' names."""
     done: list[str] = []
+    grids: set[Path] = set()
     for cell in sorted(root.glob("*/cells/*")):
         grid = cell.parent.parent
         if not cell.is_dir() or load_metrics(cell) is None:
@@ -40,9 +39,11 @@ def publish(root: Path, dest: Path, except_in: list[Path]) -> list[str]:
         for name in SMALL_FILES:
             if (cell / name).exists():
                 shutil.copy2(cell / name, target / name)
+        done.append(f"{grid.name}/{cell.name}")
+        grids.add(grid)
+    for grid in grids:  # once per grid with a new cell (a grid rerun with other settings must not keep the old)
         if (grid / "grid.json").exists():
             shutil.copy2(grid / "grid.json", dest / grid.name / "grid.json")
-        done.append(f"{grid.name}/{cell.name}")
     return done
 
 

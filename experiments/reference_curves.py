@@ -28,6 +28,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import torch  # noqa: E402
 
+from app.core.grid.cells import SMALL_FILES  # noqa: E402
+
 REFERENCE = {"Hopper (RLIF, random interventions, UTD 15, 40 % expert)": {20_000: 35, 50_000: 57},
              "Walker2d (RLIF, value-based, UTD 1, 70 % expert)": {20_000: 36, 50_000: 84}}
 """Approximate readings of pd-perry/RLIF's plots/ (references.md)."""
@@ -126,7 +128,7 @@ def main() -> int:
     for run in args.runs:
         if run.resolve().parent != args.out.resolve():
             (args.out / run.name).mkdir(exist_ok=True)
-            for name in ("run.json", "train_log.csv", "learning_curve.csv", "metrics.json"):  # curve.csv: below
+            for name in SMALL_FILES:  # curve.csv: below
                 if (run / name).exists():
                     shutil.copy2(run / name, args.out / run.name / name)
         if (run / "learning_curve.csv").exists():  # finished since it was last published: its curve.csv is stale

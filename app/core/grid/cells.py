@@ -33,6 +33,9 @@ WORKER_FILE = "worker.json"
 """In a cell's folder: pid, host and start time of the process running its current attempt."""
 FAILED_FILE = "failed.json"
 """In a cell's folder: the error of its last attempt, when the grid gave up on it (shown in table.md)."""
+SMALL_FILES = ("run.json", "metrics.json", "learning_curve.csv", "train_log.csv")
+"""A finished run's (or cell's) small files: what is published under docs/results/ (experiments/publish_grid.py,
+reference_curves.py); checkpoints, takeover logs and test episodes stay behind."""
 
 
 @dataclass(frozen=True)
